@@ -1,0 +1,193 @@
+"""Revolution latch: one record per crossing of the bias-table mark.
+
+The mark is one canonical bias-encoder position, counted from the first index pulse: the edge
+between phase ``mark_pos - 1`` and ``mark_pos`` of the revolution (phase 0 is the state in which
+the index first rose). Crossing it upwards and crossing it downwards are the same edge, so a
+record is latched at every crossing in either direction, chatter included. The bias count stored
+for a crossing is always the count on the ``mark_pos`` side, so the difference between two
+crossings (``bias_delta``) is exactly +/- counts per revolution, or 0 across a reversal.
+
+Timestamps are referred to the pins: ``t_mark`` and ``t_ref*`` are the tick in which the new level
+was first sampled by the synchronizer, so the two inputs' different filter delays do not enter.
+RLG reference edges are "before" the mark when they reached the latch in an earlier cycle.
+"""
+
+from amaranth import Module, Signal, Mux, signed
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from .params import TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH, SEQ_WIDTH, LOST_COUNT_WIDTH
+from .quadrature import DecoderEvents
+from .record import RECORD_LAYOUT
+
+__all__ = ["RevolutionLatch"]
+
+#: Width of the total lost-record counter.
+LOST_TOTAL_WIDTH = 32
+
+
+class RevolutionLatch(wiring.Component):
+    """Detects the mark crossings and assembles the records.
+
+    Parameters
+    ----------
+    rlg_latency, bias_latency : int
+        Cycles from an RLG / bias-encoder pin to its decoder's outputs; subtracted from the time
+        base so that timestamps refer to the pins.
+
+    Ports
+    -----
+    now : In(64)
+        Time base, ticks.
+    rlg, bias, plat : In(DecoderEvents)
+        The three decoders' counts and strobes.
+    bias_cpr : In(24)
+        Bias-encoder counts per revolution (x4).
+    mark_pos : In(24)
+        Phase of the mark within the revolution, counts from the index, 0..bias_cpr-1.
+    plat_moving : In(1)
+        Platform motion in progress (copied into the record).
+    seq_state : In(3)
+        Bias sequencer state (copied into the record).
+    rec_data, rec_en, rec_rdy : Out(RECORD_LAYOUT), Out(1), In(1)
+        Record write port (to the FIFO); a record offered while ``rec_rdy`` is low is lost,
+        counted, and flagged on the next record written.
+    plat_load : Out(1)
+        Zero the platform count in this cycle (first platform index).
+    index_seen, plat_homed : Out(1)
+        The bias / platform index has been seen since reset.
+    phase : Out(24)
+        Bias-table phase within the revolution, counts from the index.
+    seq : Out(32)
+        Sequence number the next mark will get.
+    lost_total : Out(32)
+        Records lost because the FIFO was full, since reset (wrapping).
+    """
+
+    def __init__(self, *, rlg_latency, bias_latency, seq_init=0, lost_init=0):
+        self.rlg_latency = rlg_latency
+        self.bias_latency = bias_latency
+        super().__init__({
+            "now": In(TIMEBASE_WIDTH),
+            "rlg": In(DecoderEvents()), "bias": In(DecoderEvents()), "plat": In(DecoderEvents()),
+            "bias_cpr": In(PHASE_WIDTH), "mark_pos": In(PHASE_WIDTH),
+            "plat_moving": In(1), "seq_state": In(3),
+            "rec_data": Out(RECORD_LAYOUT), "rec_en": Out(1), "rec_rdy": In(1),
+            "plat_load": Out(1),
+            "index_seen": Out(1), "plat_homed": Out(1),
+            "phase": Out(PHASE_WIDTH),
+            "seq": Out(SEQ_WIDTH, init=seq_init),
+            "lost_total": Out(LOST_TOTAL_WIDTH, init=lost_init),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        rlg, bias, plat = self.rlg, self.bias, self.plat
+
+        # --- RLG reference edges (the last two, strictly before this cycle) ---
+        t_ref0 = Signal(TIMEBASE_WIDTH)
+        t_ref1 = Signal(TIMEBASE_WIDTH)
+        rlg_ref = Signal(signed(COUNT_WIDTH))
+        ref_dir0 = Signal()
+        ref_dir1 = Signal()
+        ref_since_mark = Signal()
+        with m.If(rlg.ref):
+            m.d.sync += [
+                t_ref0.eq(t_ref1), ref_dir0.eq(ref_dir1),
+                t_ref1.eq(self.now - self.rlg_latency),
+                ref_dir1.eq(rlg.inc),
+                # canonical count: the (1,0) side of the edge
+                rlg_ref.eq(rlg.count + rlg.dec),
+            ]
+
+        # --- bias-table phase and mark detection ---
+        last_phase = Signal(PHASE_WIDTH)
+        before_mark = Signal(PHASE_WIDTH)
+        m.d.comb += [
+            last_phase.eq(self.bias_cpr - 1),
+            before_mark.eq(Mux(self.mark_pos == 0, last_phase, self.mark_pos - 1)),
+        ]
+        phase = self.phase
+        with m.If(bias.index & ~self.index_seen):
+            m.d.sync += [phase.eq(0), self.index_seen.eq(1)]
+        with m.Elif(bias.inc):
+            m.d.sync += phase.eq(Mux(phase >= last_phase, 0, phase + 1))
+        with m.Elif(bias.dec):
+            m.d.sync += phase.eq(Mux(phase == 0, last_phase, phase - 1))
+
+        mark_up = Signal()
+        mark_down = Signal()
+        mark = Signal()
+        m.d.comb += [
+            mark_up.eq(self.index_seen & bias.inc & (phase == before_mark)),
+            mark_down.eq(self.index_seen & bias.dec & (phase == self.mark_pos)),
+            mark.eq(mark_up | mark_down),
+        ]
+
+        # --- platform homing on its first index ---
+        m.d.comb += self.plat_load.eq(plat.index & ~self.plat_homed)
+        with m.If(plat.index):
+            m.d.sync += self.plat_homed.eq(1)
+
+        # --- things accumulated between records ---
+        canon = Signal(signed(COUNT_WIDTH))
+        prev_canon = Signal(signed(COUNT_WIDTH))
+        have_prev = Signal()
+        m.d.comb += canon.eq(bias.count + mark_down)
+
+        pend_rlg_err = Signal()
+        pend_bias_err = Signal()
+        pend_plat_err = Signal()
+        pend_lost = Signal(LOST_COUNT_WIDTH)
+        rlg_err = pend_rlg_err | rlg.illegal
+        bias_err = pend_bias_err | bias.illegal
+        plat_err = pend_plat_err | plat.illegal
+
+        rec = self.rec_data
+        m.d.comb += [
+            rec.seq.eq(self.seq),
+            rec.t_mark.eq(self.now - self.bias_latency),
+            rec.t_ref0.eq(t_ref0),
+            rec.t_ref1.eq(t_ref1),
+            rec.rlg_mark.eq(rlg.count),
+            rec.rlg_ref.eq(rlg_ref),
+            rec.bias_delta.eq(Mux(have_prev, canon - prev_canon, 0)),
+            rec.plat_pos.eq(plat.count),
+            rec.flags.dir.eq(mark_up),
+            rec.flags.first.eq(~have_prev),
+            rec.flags.lost.eq(pend_lost != 0),
+            rec.flags.rlg_err.eq(rlg_err),
+            rec.flags.bias_err.eq(bias_err),
+            rec.flags.plat_err.eq(plat_err),
+            rec.flags.rlg_stale.eq(~ref_since_mark),
+            rec.flags.plat_moving.eq(self.plat_moving),
+            rec.flags.plat_homed.eq(self.plat_homed),
+            rec.flags.ref_dir0.eq(ref_dir0),
+            rec.flags.ref_dir1.eq(ref_dir1),
+            rec.flags.seq_state.eq(self.seq_state),
+            rec.flags.lost_count.eq(pend_lost),
+            self.rec_en.eq(mark),
+        ]
+
+        with m.If(mark):
+            m.d.sync += [
+                self.seq.eq(self.seq + 1),
+                prev_canon.eq(canon),
+                have_prev.eq(1),
+                ref_since_mark.eq(rlg.ref),
+            ]
+        with m.Elif(rlg.ref):
+            m.d.sync += ref_since_mark.eq(1)
+
+        written = mark & self.rec_rdy
+        with m.If(written):
+            m.d.sync += [pend_rlg_err.eq(0), pend_bias_err.eq(0), pend_plat_err.eq(0), pend_lost.eq(0)]
+        with m.Else():
+            m.d.sync += [
+                pend_rlg_err.eq(rlg_err), pend_bias_err.eq(bias_err), pend_plat_err.eq(plat_err),
+            ]
+            with m.If(mark):
+                m.d.sync += self.lost_total.eq(self.lost_total + 1)
+                with m.If(pend_lost != (1 << LOST_COUNT_WIDTH) - 1):
+                    m.d.sync += pend_lost.eq(pend_lost + 1)
+        return m

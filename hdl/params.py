@@ -1,0 +1,73 @@
+"""Parameters of the acquisition core, kept in one place for gateware, model and benches."""
+
+from dataclasses import dataclass, field, asdict
+
+__all__ = ["CoreParams", "TIMEBASE_WIDTH", "COUNT_WIDTH", "PHASE_WIDTH", "SEQ_WIDTH",
+           "ERROR_COUNTER_WIDTH", "LOST_COUNT_WIDTH", "SYNC_STAGES"]
+
+#: Width of the free-running time base, in bits (ticks of the system clock).
+TIMEBASE_WIDTH = 64
+#: Width of the RLG, bias-encoder and platform-encoder counts, in bits (two's complement, wrapping).
+COUNT_WIDTH = 32
+#: Width of the bias-table phase counter (position within one revolution), in bits.
+PHASE_WIDTH = 24
+#: Width of the record sequence number, in bits (wrapping).
+SEQ_WIDTH = 32
+#: Width of each decoder's illegal-transition counter, in bits (wrapping).
+ERROR_COUNTER_WIDTH = 16
+#: Width of the per-record count of records lost before it, in bits (saturating).
+LOST_COUNT_WIDTH = 8
+#: Flip-flops in each input synchronizer.
+SYNC_STAGES = 2
+
+
+@dataclass(frozen=True)
+class CoreParams:
+    """Elaboration-time parameters of :class:`hdl.core.AcquisitionCore`.
+
+    The ``*_hold`` values are glitch-filter hold times in system clock cycles: a level must
+    be stable that many cycles before it is passed on (1 = no filtering). The ``*_init``
+    values are reset values of the counters; production builds use 0, the benches start
+    them near wrap-around.
+    """
+    #: Glitch-filter hold of the RLG A/B lines, cycles.
+    rlg_hold: int = 2
+    #: Glitch-filter hold of the bias-table encoder A/B/Z lines, cycles.
+    bias_hold: int = 4
+    #: Glitch-filter hold of the platform encoder A/B/Z lines, cycles.
+    plat_hold: int = 4
+    #: Record FIFO depth, records.
+    fifo_depth: int = 16
+    #: Reset value of the time base, ticks.
+    timebase_init: int = 0
+    #: Reset value of the RLG count.
+    rlg_init: int = 0
+    #: Reset value of the bias-encoder count.
+    bias_init: int = 0
+    #: Reset value of the platform-encoder count.
+    plat_init: int = 0
+    #: Reset value of the record sequence number.
+    seq_init: int = 0
+    #: Reset value of the record-loss counter.
+    lost_init: int = 0
+    #: Reset value of the illegal-transition counters.
+    errors_init: int = 0
+
+    def __post_init__(self):
+        for name in ("rlg_hold", "bias_hold", "plat_hold"):
+            if not 1 <= getattr(self, name) <= 255:
+                raise ValueError(f"{name} must be 1..255 cycles, not {getattr(self, name)}")
+        if self.fifo_depth < 2:
+            raise ValueError("fifo_depth must be at least 2 records")
+
+    @property
+    def startup_cycles(self):
+        """Cycles after reset during which the decoders only track their inputs, not count."""
+        return SYNC_STAGES + 2 + max(self.rlg_hold, self.bias_hold, self.plat_hold)
+
+    def latency(self, hold):
+        """Cycles from a pin level being sampled to the decoder showing it, for filter ``hold``."""
+        return SYNC_STAGES + hold + 1
+
+    def as_dict(self):
+        return asdict(self)

@@ -1,0 +1,1 @@
+"""nf-host: the program that drives the north finder and computes true north."""

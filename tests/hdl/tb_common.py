@@ -1,0 +1,106 @@
+"""Cocotb side helpers shared by the benches: clock and reset, pin driver, record monitor.
+
+Ticks count clock cycles from the release of reset, as in :mod:`sim.core_model`: a pin level for
+tick ``n`` is applied in the middle of cycle ``n`` and sampled by the edge that ends it.
+"""
+
+import json
+import os
+
+import cocotb
+from cocotb.clock import Clock
+from cocotb.triggers import RisingEdge, FallingEdge, Timer, ReadOnly
+
+PERIOD_NS = 10
+
+
+def bench_config():
+    """The JSON configuration the pytest side passed to this bench."""
+    return json.loads(os.environ.get("NF_BENCH_CONFIG", "{}"))
+
+
+class ClockedTB:
+    """Clock, synchronous reset and the tick <-> simulation-time mapping of one DUT."""
+
+    def __init__(self, dut):
+        self.dut = dut
+        self.t0_ns = None     # middle of cycle 0
+
+    async def start(self, reset_cycles=4):
+        dut = self.dut
+        dut.rst.value = 1
+        cocotb.start_soon(Clock(dut.clk, PERIOD_NS, unit="ns").start())
+        for _ in range(reset_cycles):
+            await RisingEdge(dut.clk)
+        await FallingEdge(dut.clk)   # middle of cycle 0: the last edge still saw reset
+        dut.rst.value = 0
+        self.t0_ns = cocotb.utils.get_sim_time("ns")
+
+    def tick_now(self):
+        """The tick whose cycle the simulation is in (rounded to the cycle's middle)."""
+        return round((cocotb.utils.get_sim_time("ns") - self.t0_ns) / PERIOD_NS)
+
+    async def until_tick(self, tick):
+        """Wait until the middle of cycle ``tick``."""
+        target = self.t0_ns + tick * PERIOD_NS
+        now = cocotb.utils.get_sim_time("ns")
+        if target < now:
+            raise AssertionError(f"tick {tick} is in the past")
+        if target > now:
+            await Timer(target - now, unit="ns")
+
+    async def cycles(self, n):
+        for _ in range(n):
+            await RisingEdge(self.dut.clk)
+
+
+class PinDriver:
+    """Applies ``{pin: [(tick, level)]}`` changes (and synchronous inputs) at their ticks,
+    waking only when something changes."""
+
+    def __init__(self, tb, changes):
+        self.tb = tb
+        events = {}
+        for name, trans in changes.items():
+            for tick, level in trans:
+                events.setdefault(tick, []).append((name, level))
+        self.events = sorted(events.items())
+
+    @property
+    def last_tick(self):
+        return self.events[-1][0] if self.events else 0
+
+    async def run(self):
+        dut = self.tb.dut
+        for tick, changes in self.events:
+            await self.tb.until_tick(tick)
+            for name, level in changes:
+                getattr(dut, name).value = level
+
+
+class StreamMonitor:
+    """Collects the payloads of a ``valid``/``ready`` stream whose ``ready`` the bench drives.
+
+    Wakes on ``valid`` rising and then follows the stream cycle by cycle while it stays valid.
+    ``decode`` turns the payload integer into a transaction.
+    """
+
+    def __init__(self, tb, prefix, decode):
+        self.tb = tb
+        self.valid = getattr(tb.dut, f"{prefix}__valid")
+        self.ready = getattr(tb.dut, f"{prefix}__ready")
+        self.payload = getattr(tb.dut, f"{prefix}__payload")
+        self.decode = decode
+        self.items = []
+
+    async def run(self):
+        clk = self.tb.dut.clk
+        while True:
+            await ReadOnly()
+            if not int(self.valid.value):
+                await RisingEdge(self.valid)
+                await ReadOnly()
+            # valid is high in this cycle: it transfers at the coming edge if ready is high
+            if int(self.ready.value):
+                self.items.append(self.decode(int(self.payload.value)))
+            await RisingEdge(clk)
