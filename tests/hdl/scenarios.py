@@ -183,3 +183,31 @@ def expected_crossings(bias, *, cpr, index_pos, mark_pos):
             seen = True
         pos = new
     return out
+
+
+def steady(start_tick, n, gap, direction=1, start=0):
+    """``n`` steps every ``gap`` ticks in one direction."""
+    ticks = start_tick + gap * np.arange(1, n + 1, dtype=np.int64)
+    return Motion(ticks, np.full(n, direction, np.int64), start)
+
+
+def concat(*motions):
+    """One path made of several pieces played one after the other (starts of later pieces ignored)."""
+    ticks = np.concatenate([m.ticks for m in motions])
+    if np.any(np.diff(ticks) <= 0):
+        raise ValueError("pieces overlap in time")
+    return Motion(ticks, np.concatenate([m.steps for m in motions]), motions[0].start)
+
+
+def expected_ref_edges(rlg):
+    """Oracle: (pin tick, direction, canonical position) of every RLG reference edge, i.e. every
+    step between positions 4k and 4k+1 (states (0,0) and (1,0)); canonical is the 4k+1 side."""
+    out = []
+    pos = rlg.start
+    for tick, step in zip(rlg.ticks.tolist(), rlg.steps.tolist()):
+        new = pos + step
+        upper = max(pos, new)
+        if upper % 4 == 1:
+            out.append((tick, 1 if step > 0 else 0, upper))
+        pos = new
+    return out

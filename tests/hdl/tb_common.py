@@ -82,6 +82,7 @@ class StreamMonitor:
     """Collects the payloads of a ``valid``/``ready`` stream whose ``ready`` the bench drives.
 
     Wakes on ``valid`` rising and then follows the stream cycle by cycle while it stays valid.
+    The bench must change ``ready`` only in the middle of a cycle (as :class:`PinDriver` does).
     ``decode`` turns the payload integer into a transaction.
     """
 
@@ -96,11 +97,12 @@ class StreamMonitor:
     async def run(self):
         clk = self.tb.dut.clk
         while True:
+            # Sample in the middle of the cycle, after the bench's own writes of that instant:
+            # what is valid and ready now transfers at the coming rising edge.
+            await FallingEdge(clk)
             await ReadOnly()
             if not int(self.valid.value):
                 await RisingEdge(self.valid)
-                await ReadOnly()
-            # valid is high in this cycle: it transfers at the coming edge if ready is high
+                continue
             if int(self.ready.value):
                 self.items.append(self.decode(int(self.payload.value)))
-            await RisingEdge(clk)
