@@ -1,0 +1,31 @@
+# Thin wrapper over the Python entry points and pytest; parameters live in Python.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+BOARD  ?= ulx3s-25f
+
+.PHONY: install test sim bitstream clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+## every test: unit tests, cocotb benches under Verilator, both bitstreams as synthesis tests
+test: install
+	$(PY) -m pytest
+
+## only the cocotb testbenches
+sim: install
+	$(PY) -m pytest -m cocotb
+
+## one bitstream and its report: make bitstream BOARD=ulx3s-25f | icehx8k-evn
+bitstream: install
+	$(PY) -m hdl.build $(BOARD)
+
+clean:
+	rm -rf build
