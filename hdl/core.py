@@ -141,7 +141,8 @@ class AcquisitionCore(wiring.Component):
         m.d.comb += [
             rec_fifo.w_data.eq(latch.rec_data.as_value()),
             rec_fifo.w_en.eq(latch.rec_en),
-            latch.rec_rdy.eq(rec_fifo.w_rdy),
+            # room next cycle for one more, counting the record the latch is writing now
+            latch.rec_rdy.eq(rec_fifo.level + latch.rec_en < p.fifo_depth),
             self.records.payload.eq(rec_fifo.r_data),
             self.records.valid.eq(rec_fifo.r_rdy),
             rec_fifo.r_en.eq(self.records.ready),

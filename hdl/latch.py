@@ -50,8 +50,10 @@ class RevolutionLatch(wiring.Component):
     seq_state : In(3)
         Bias sequencer state (copied into the record).
     rec_data, rec_en, rec_rdy : Out(RECORD_LAYOUT), Out(1), In(1)
-        Record write port (to the FIFO); a record offered while ``rec_rdy`` is low is lost,
-        counted, and flagged on the next record written.
+        Record write port (to the FIFO), registered: a record latched in cycle ``m`` is written
+        in cycle ``m + 1``. ``rec_rdy`` says in cycle ``m`` whether the FIFO will take a record
+        in cycle ``m + 1``; a record latched while it is low is lost, counted, and flagged on
+        the next record written.
     plat_load : Out(1)
         Zero the platform count in this cycle (first platform index).
     index_seen, plat_homed : Out(1)
@@ -103,24 +105,66 @@ class RevolutionLatch(wiring.Component):
         # --- bias-table phase and mark detection ---
         last_phase = Signal(PHASE_WIDTH)
         before_mark = Signal(PHASE_WIDTH)
-        m.d.comb += [
-            last_phase.eq(self.bias_cpr - 1),
-            before_mark.eq(Mux(self.mark_pos == 0, last_phase, self.mark_pos - 1)),
-        ]
+        # Constants derived from the (quasi-static) configuration inputs, registered: they follow
+        # the inputs one cycle late.
+        before_mark_in = Mux(self.mark_pos == 0, self.bias_cpr - 1, self.mark_pos - 1)
+        last_in = self.bias_cpr - 1
+        derived = {
+            "before_mark_m1": before_mark_in - 1, "before_mark_p1": before_mark_in + 1,
+            "mark": self.mark_pos, "mark_m1": self.mark_pos - 1, "mark_p1": self.mark_pos + 1,
+        }
+        flags = {
+            "last_is_before_mark": last_in == before_mark_in, "last_is_mark": last_in == self.mark_pos,
+            "zero_is_before_mark": before_mark_in == 0, "zero_is_mark": self.mark_pos == 0,
+        }
+        consts = {}
+        for name, value in {**derived, **flags}.items():
+            consts[name] = Signal(1 if name in flags else PHASE_WIDTH, name=name)
+            m.d.sync += consts[name].eq(value)
+        m.d.sync += [last_phase.eq(self.bias_cpr - 1), before_mark.eq(before_mark_in)]
+
         phase = self.phase
+        wrap_up = Signal()
+        wrap_down = Signal()
+        m.d.comb += [wrap_up.eq(phase >= last_phase), wrap_down.eq(phase == 0)]
         with m.If(bias.index & ~self.index_seen):
             m.d.sync += [phase.eq(0), self.index_seen.eq(1)]
         with m.Elif(bias.inc):
-            m.d.sync += phase.eq(Mux(phase >= last_phase, 0, phase + 1))
+            m.d.sync += phase.eq(Mux(wrap_up, 0, phase + 1))
         with m.Elif(bias.dec):
-            m.d.sync += phase.eq(Mux(phase == 0, last_phase, phase - 1))
+            m.d.sync += phase.eq(Mux(wrap_down, last_phase, phase - 1))
+
+        # Whether the next phase is just below the mark / on it, worked out from the present
+        # phase (modulo 2**24, exactly as the update above) so that no comparator follows the
+        # phase arithmetic and none lies on the path into the record.
+        def next_phase_equals(target, target_m1, target_p1, zero_is, last_is):
+            cond = Signal()
+            with m.If(bias.index & ~self.index_seen):
+                m.d.comb += cond.eq(zero_is)
+            with m.Elif(bias.inc):
+                m.d.comb += cond.eq(Mux(wrap_up, zero_is, phase == target_m1))
+            with m.Elif(bias.dec):
+                m.d.comb += cond.eq(Mux(wrap_down, last_is, phase == target_p1))
+            with m.Else():
+                m.d.comb += cond.eq(phase == target)
+            return cond
+
+        at_before_mark = Signal()
+        at_mark = Signal()
+        c = consts
+        m.d.sync += [
+            at_before_mark.eq(next_phase_equals(before_mark, c["before_mark_m1"], c["before_mark_p1"],
+                                                c["zero_is_before_mark"], c["last_is_before_mark"])),
+            at_mark.eq(next_phase_equals(c["mark"], c["mark_m1"], c["mark_p1"],
+                                         c["zero_is_mark"], c["last_is_mark"])),
+        ]
 
         mark_up = Signal()
         mark_down = Signal()
         mark = Signal()
         m.d.comb += [
-            mark_up.eq(self.index_seen & bias.inc & (phase == before_mark)),
-            mark_down.eq(self.index_seen & bias.dec & (phase == self.mark_pos)),
+            mark_up.eq(self.index_seen & bias.inc & at_before_mark),
+            mark_down.eq(self.index_seen & bias.dec & at_mark),
             mark.eq(mark_up | mark_down),
         ]
 
@@ -130,10 +174,17 @@ class RevolutionLatch(wiring.Component):
             m.d.sync += self.plat_homed.eq(1)
 
         # --- things accumulated between records ---
-        canon = Signal(signed(COUNT_WIDTH))
+        # The canonical count of a crossing is bias.count + mark_down; both candidate deltas
+        # are computed in parallel (prev_canon_m1 = prev_canon - 1) and one is picked.
         prev_canon = Signal(signed(COUNT_WIDTH))
+        prev_canon_m1 = Signal(signed(COUNT_WIDTH))
         have_prev = Signal()
-        m.d.comb += canon.eq(bias.count + mark_down)
+        delta_up = Signal(signed(COUNT_WIDTH))
+        delta_down = Signal(signed(COUNT_WIDTH))
+        m.d.comb += [
+            delta_up.eq(bias.count - prev_canon),
+            delta_down.eq(bias.count - prev_canon_m1),
+        ]
 
         pend_rlg_err = Signal()
         pend_bias_err = Signal()
@@ -143,7 +194,7 @@ class RevolutionLatch(wiring.Component):
         bias_err = pend_bias_err | bias.illegal
         plat_err = pend_plat_err | plat.illegal
 
-        rec = self.rec_data
+        rec = Signal(RECORD_LAYOUT)
         m.d.comb += [
             rec.seq.eq(self.seq),
             rec.t_mark.eq(self.now - self.bias_latency),
@@ -151,7 +202,7 @@ class RevolutionLatch(wiring.Component):
             rec.t_ref1.eq(t_ref1),
             rec.rlg_mark.eq(rlg.count),
             rec.rlg_ref.eq(rlg_ref),
-            rec.bias_delta.eq(Mux(have_prev, canon - prev_canon, 0)),
+            rec.bias_delta.eq(Mux(have_prev, Mux(mark_down, delta_down, delta_up), 0)),
             rec.plat_pos.eq(plat.count),
             rec.flags.dir.eq(mark_up),
             rec.flags.first.eq(~have_prev),
@@ -166,20 +217,23 @@ class RevolutionLatch(wiring.Component):
             rec.flags.ref_dir1.eq(ref_dir1),
             rec.flags.seq_state.eq(self.seq_state),
             rec.flags.lost_count.eq(pend_lost),
-            self.rec_en.eq(mark),
         ]
+        # One register stage between the latch and the FIFO: ``rec_rdy`` must say whether there
+        # is room for a record in the next cycle, counting the one this stage is writing.
+        written = mark & self.rec_rdy
+        m.d.sync += [self.rec_en.eq(written), self.rec_data.eq(rec)]
 
         with m.If(mark):
             m.d.sync += [
                 self.seq.eq(self.seq + 1),
-                prev_canon.eq(canon),
+                prev_canon.eq(Mux(mark_down, bias.count + 1, bias.count)),
+                prev_canon_m1.eq(Mux(mark_down, bias.count, bias.count - 1)),
                 have_prev.eq(1),
                 ref_since_mark.eq(rlg.ref),
             ]
         with m.Elif(rlg.ref):
             m.d.sync += ref_since_mark.eq(1)
 
-        written = mark & self.rec_rdy
         with m.If(written):
             m.d.sync += [pend_rlg_err.eq(0), pend_bias_err.eq(0), pend_plat_err.eq(0), pend_lost.eq(0)]
         with m.Else():
