@@ -1,0 +1,49 @@
+"""Raw record dump: each record as its bytes, for the temporary bring-up link.
+
+This is not the board's protocol: no framing, no registers. A later issue replaces it with the
+framed protocol; until then a host finds record boundaries by the byte count alone (reset the
+board, then every :data:`~hdl.record.RECORD_BYTES` bytes are one record).
+"""
+
+from amaranth import Module, Signal, Mux
+from amaranth.lib import wiring, stream
+from amaranth.lib.wiring import In, Out
+
+from .record import RECORD_LAYOUT, RECORD_BYTES
+
+__all__ = ["RecordDump"]
+
+
+class RecordDump(wiring.Component):
+    """Serialises each record into its :data:`~hdl.record.RECORD_BYTES` (48) bytes, little-endian.
+
+    Byte 0 is bits 0..7 of the record layout, byte 1 bits 8..15, and so on: the same byte order
+    :func:`hdl.record.encode_record` produces. A record is consumed from ``records`` together
+    with its last byte; its payload is read in place (a stream holds its payload while
+    ``valid`` and not ``ready``), so there is no record-wide buffer, only a 48:1 byte mux.
+    Throughput is one byte per cycle when ``bytes`` is always ready.
+
+    Ports
+    -----
+    records : In(stream.Signature(RECORD_LAYOUT))
+        Records, oldest first.
+    bytes : Out(stream.Signature(8))
+        The records' bytes.
+    """
+    records: In(stream.Signature(RECORD_LAYOUT))
+    bytes: Out(stream.Signature(8))
+
+    def elaborate(self, platform):
+        m = Module()
+
+        index = Signal(range(RECORD_BYTES))  # byte of the current record being offered
+        last = index == RECORD_BYTES - 1
+
+        m.d.comb += [
+            self.bytes.payload.eq(self.records.payload.as_value().word_select(index, 8)),
+            self.bytes.valid.eq(self.records.valid),
+            self.records.ready.eq(self.bytes.ready & last),
+        ]
+        with m.If(self.bytes.valid & self.bytes.ready):
+            m.d.sync += index.eq(Mux(last, 0, index + 1))
+        return m
