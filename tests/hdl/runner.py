@@ -29,6 +29,11 @@ def verilator_env():
     path = os.environ.get("PATH", "").split(os.pathsep)
     if not path or path[0] != vbin:
         os.environ["PATH"] = os.pathsep.join([vbin] + [p for p in path if p != vbin])
+    # The wheel's verilated.mk was configured without the compiler's "include a precompiled
+    # header" flag, which large (split) models need; give it to every make run on the command line.
+    pch = "CFG_CXXFLAGS_PCH_I=-include"
+    if pch not in os.environ.get("MAKEFLAGS", ""):
+        os.environ["MAKEFLAGS"] = f"{os.environ.get('MAKEFLAGS', '')} {pch}".strip()
     found = shutil.which("verilator")
     assert found and Path(found).resolve().parent == vroot / "bin", found
     return vroot

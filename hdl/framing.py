@@ -1,0 +1,164 @@
+"""Frame layer of the link in gateware: byte stuffing, CRC, frame boundaries (see hdl.protocol)."""
+
+from amaranth import Module, Signal, Cat, Const, Mux
+from amaranth.lib import wiring, stream, data
+from amaranth.lib.wiring import In, Out
+
+from .protocol import FLAG, ESC, ESC_XOR, MIN_CONTENT, MAX_CONTENT
+
+__all__ = ["crc16_step", "CONTENT_LAYOUT", "Deframer", "Framer", "BUFFER_DEPTH"]
+
+#: A content byte on its way to the framer; ``last`` marks the frame's last content byte
+#: (the framer appends the CRC after it).
+CONTENT_LAYOUT = data.StructLayout({"data": 8, "last": 1})
+#: Bytes the receive buffer holds (a frame content longer than MAX_CONTENT is dropped anyway).
+BUFFER_DEPTH = 256
+assert MAX_CONTENT <= BUFFER_DEPTH
+
+
+def crc16_step(crc, byte):
+    """CRC-16/CCITT-FALSE of ``crc`` after one more ``byte`` (a combinational expression)."""
+    c = crc
+    for i in range(8):
+        bit = byte[7 - i] ^ c[15]
+        c = Cat(Const(0, 1), c[:15]) ^ Mux(bit, Const(0x1021, 16), Const(0, 16))
+    return c
+
+
+class Deframer(wiring.Component):
+    """Unstuffs received bytes, checks each frame's length and CRC, and stores good content in
+    the receive buffer for the command executor.
+
+    While ``hold`` is high the buffer belongs to the executor: nothing is written to it, and a
+    frame completing then is dropped and counted in ``busy_drops``.
+
+    Ports
+    -----
+    rx : In(stream.Signature(8))
+        Bytes from the UART (always ready).
+    buf_addr, buf_data, buf_en : Out(8), Out(8), Out(1)
+        Receive-buffer write port.
+    hold : In(1)
+        The executor owns the buffer.
+    frame_valid : Out(1)
+        Strobe: a good frame of ``frame_len`` content bytes (CRC included) is in the buffer.
+    frame_len : Out(9)
+    frames_ok, crc_errors, framing_errors, busy_drops : Out(32)
+        Wrapping counters of good frames, frames with a bad CRC, frames too short / too long /
+        badly escaped, and good frames dropped because the executor was busy.
+    """
+    rx: In(stream.Signature(8))
+    buf_addr: Out(8)
+    buf_data: Out(8)
+    buf_en: Out(1)
+    hold: In(1)
+    frame_valid: Out(1)
+    frame_len: Out(9)
+    frames_ok: Out(32)
+    crc_errors: Out(32)
+    framing_errors: Out(32)
+    busy_drops: Out(32)
+
+    def elaborate(self, platform):
+        m = Module()
+        length = Signal(9)
+        escaped = Signal()
+        bad = Signal()          # bad escape or overflow seen in this frame
+        crc = Signal(16, init=0xFFFF)
+        byte = Signal(8)
+
+        m.d.comb += [self.rx.ready.eq(1), byte.eq(Mux(escaped, self.rx.payload ^ ESC_XOR, self.rx.payload))]
+        m.d.sync += [self.frame_valid.eq(0), self.buf_en.eq(0)]
+
+        with m.If(self.rx.valid):
+            with m.If(self.rx.payload == FLAG):
+                m.d.sync += [length.eq(0), escaped.eq(0), bad.eq(0), crc.eq(0xFFFF)]
+                with m.If((length == 0) & ~bad & ~escaped):
+                    pass                                            # idle fill
+                with m.Elif(bad | escaped | (length < MIN_CONTENT) | (length > MAX_CONTENT)):
+                    m.d.sync += self.framing_errors.eq(self.framing_errors + 1)
+                with m.Elif(crc != 0):
+                    m.d.sync += self.crc_errors.eq(self.crc_errors + 1)
+                with m.Elif(self.hold):
+                    m.d.sync += self.busy_drops.eq(self.busy_drops + 1)
+                with m.Else():
+                    m.d.sync += [self.frames_ok.eq(self.frames_ok + 1),
+                                 self.frame_valid.eq(1), self.frame_len.eq(length)]
+            with m.Elif(~escaped & (self.rx.payload == ESC)):
+                m.d.sync += escaped.eq(1)
+            with m.Else():
+                m.d.sync += escaped.eq(0)
+                with m.If(escaped & (byte != FLAG) & (byte != ESC)):
+                    m.d.sync += bad.eq(1)
+                with m.If(length > MAX_CONTENT):
+                    m.d.sync += bad.eq(1)
+                with m.Else():
+                    m.d.sync += [length.eq(length + 1), crc.eq(crc16_step(crc, byte))]
+                    with m.If(~self.hold):
+                        m.d.sync += [self.buf_addr.eq(length), self.buf_data.eq(byte),
+                                     self.buf_en.eq(1)]
+        return m
+
+
+class Framer(wiring.Component):
+    """Turns frame content into wire bytes: opening flag, stuffed content, the CRC (most
+    significant byte first, stuffed), closing flag.
+
+    Ports
+    -----
+    content : In(stream.Signature(CONTENT_LAYOUT))
+        Content bytes; ``last`` on the final one.
+    tx : Out(stream.Signature(8))
+        Wire bytes to the UART.
+    """
+    content: In(stream.Signature(CONTENT_LAYOUT))
+    tx: Out(stream.Signature(8))
+
+    def elaborate(self, platform):
+        m = Module()
+        crc = Signal(16, init=0xFFFF)
+        esc_sent = Signal()
+        cur = Signal(8)           # byte to send in this state (before stuffing)
+        need_esc = Signal()
+        m.d.comb += need_esc.eq((cur == FLAG) | (cur == ESC))
+
+        def send_stuffed(on_done):
+            """Offer ``cur`` (as ESC, cur ^ 0x20 if needed); run ``on_done`` once it is out."""
+            m.d.comb += [
+                self.tx.valid.eq(1),
+                self.tx.payload.eq(Mux(need_esc & ~esc_sent, ESC, Mux(need_esc, cur ^ ESC_XOR, cur))),
+            ]
+            with m.If(self.tx.ready):
+                with m.If(need_esc & ~esc_sent):
+                    m.d.sync += esc_sent.eq(1)
+                with m.Else():
+                    m.d.sync += esc_sent.eq(0)
+                    on_done()
+
+        with m.FSM():
+            with m.State("IDLE"):
+                with m.If(self.content.valid):
+                    m.d.comb += [self.tx.valid.eq(1), self.tx.payload.eq(FLAG)]
+                    with m.If(self.tx.ready):
+                        m.d.sync += crc.eq(0xFFFF)
+                        m.next = "DATA"
+            with m.State("DATA"):
+                m.d.comb += cur.eq(self.content.payload.data)
+                with m.If(self.content.valid):
+                    def done():
+                        m.d.comb += self.content.ready.eq(1)
+                        m.d.sync += crc.eq(crc16_step(crc, cur))
+                        with m.If(self.content.payload.last):
+                            m.next = "CRC_HI"
+                    send_stuffed(done)
+            with m.State("CRC_HI"):
+                m.d.comb += cur.eq(crc[8:])
+                send_stuffed(lambda: setattr(m, "next", "CRC_LO"))
+            with m.State("CRC_LO"):
+                m.d.comb += cur.eq(crc[:8])
+                send_stuffed(lambda: setattr(m, "next", "CLOSE"))
+            with m.State("CLOSE"):
+                m.d.comb += [self.tx.valid.eq(1), self.tx.payload.eq(FLAG)]
+                with m.If(self.tx.ready):
+                    m.next = "IDLE"
+        return m

@@ -1,0 +1,91 @@
+"""The register file, generated from the register map (:mod:`hdl.registers`).
+
+Each register becomes a port named after it in lower case: ``ro`` registers are inputs (status
+from the gateware), ``rw`` registers outputs holding what the host wrote, ``cmd`` registers outputs
+pulsing for one cycle per write. The link reaches them through a word bus.
+"""
+
+from amaranth import Module, Signal, Cat
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from .registers import REGISTERS, Access
+
+__all__ = ["RegisterFile", "port_name"]
+
+
+def port_name(reg):
+    """The register file's port for register ``reg``."""
+    return reg.name.lower()
+
+
+class RegisterFile(wiring.Component):
+    """Registers of ``regs`` on a 32-bit word bus.
+
+    Bus ports
+    ---------
+    addr : In(range(regs.size))
+        Word address.
+    r_en : In(1)
+        Read strobe: ``r_data`` holds the word in the next cycle. Reading the first word of a wide
+        ``ro`` register latches its other words, which later reads return.
+    r_data : Out(32)
+        Read data, one cycle after ``r_en``.
+    w_en, w_data : In(1), In(32)
+        Write strobe and data: ``rw`` words take the data (bits beyond the width are dropped),
+        ``cmd`` registers pulse the written bits in the next cycle, ``ro`` words ignore it.
+    """
+
+    def __init__(self, *, regs=REGISTERS):
+        self.regs = regs
+        members = {
+            "addr": In(range(regs.size)), "r_en": In(1), "r_data": Out(32),
+            "w_en": In(1), "w_data": In(32),
+        }
+        for reg in regs:
+            if reg.access is Access.RO:
+                members[port_name(reg)] = In(reg.width)
+            elif reg.access is Access.RW:
+                members[port_name(reg)] = Out(reg.width, init=reg.reset)
+            else:
+                members[port_name(reg)] = Out(reg.width)
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        m = Module()
+        for reg in self.regs:
+            if reg.access is Access.CMD:
+                m.d.sync += getattr(self, port_name(reg)).eq(0)
+
+        with m.If(self.r_en):
+            with m.Switch(self.addr):
+                for reg in self.regs:
+                    port = getattr(self, port_name(reg))
+                    if reg.access is Access.CMD:
+                        continue
+                    padded = Cat(port, Signal(reg.words * 32 - reg.width))
+                    if reg.access is Access.RO and reg.words > 1:
+                        shadow = Signal(32 * (reg.words - 1), name=f"{port_name(reg)}_shadow")
+                        with m.Case(reg.address):
+                            m.d.sync += [self.r_data.eq(padded[:32]), shadow.eq(padded[32:])]
+                        for k in range(1, reg.words):
+                            with m.Case(reg.address + k):
+                                m.d.sync += self.r_data.eq(shadow[32 * (k - 1):32 * k])
+                    else:
+                        for k in range(reg.words):
+                            with m.Case(reg.address + k):
+                                m.d.sync += self.r_data.eq(padded[32 * k:32 * (k + 1)])
+                with m.Default():
+                    m.d.sync += self.r_data.eq(0)
+
+        with m.If(self.w_en):
+            with m.Switch(self.addr):
+                for reg in self.regs:
+                    port = getattr(self, port_name(reg))
+                    if reg.access is Access.RO:
+                        continue
+                    for k in range(reg.words):
+                        lo, hi = 32 * k, min(32 * (k + 1), reg.width)
+                        with m.Case(reg.address + k):
+                            m.d.sync += port[lo:hi].eq(self.w_data[:hi - lo])
+        return m
