@@ -141,6 +141,8 @@ _DEFS = (
     R("LINK_FRAMING_ERRORS", 32, A.RO, "frames dropped as too short, too long or badly escaped", "frames"),
     R("LINK_UART_ERRORS", 32, A.RO, "UART bytes with a bad stop bit [15:0], bytes lost to overrun [31:16]"),
     R("LINK_ERROR_RESPONSES", 32, A.RO, "ERROR responses sent (unknown command, bad length, ...)", "frames"),
+    R("LINK_BUSY_DROPS", 32, A.RO, "good commands dropped because a response was still being sent",
+      "frames"),
 )
 del R, A
 

@@ -33,7 +33,7 @@ class LinkTB(ClockedTB):
         dut.fault_status.value = 0
         self.tx = StreamMonitor(self, "tx", lambda v: v)
         self.counters = {"LINK_FRAMES_OK": 0, "LINK_CRC_ERRORS": 0, "LINK_FRAMING_ERRORS": 0,
-                         "LINK_ERROR_RESPONSES": 0}
+                         "LINK_ERROR_RESPONSES": 0, "LINK_BUSY_DROPS": 0}
         self.regfile = RegisterFileModel(self._status)
         self.model = LinkModel(self.regfile)
 
@@ -42,7 +42,7 @@ class LinkTB(ClockedTB):
             m = self.model
             return {"LINK_FRAMES_OK": m.frames_ok, "LINK_CRC_ERRORS": m.crc_errors,
                     "LINK_FRAMING_ERRORS": m.framing_errors,
-                    "LINK_ERROR_RESPONSES": m.error_responses}[reg.name]
+                    "LINK_ERROR_RESPONSES": m.error_responses, "LINK_BUSY_DROPS": 0}[reg.name]
         return ro_value(reg)
 
     async def start(self):
