@@ -41,6 +41,8 @@ class AcquisitionCore(wiring.Component):
         Clears the decoders' sticky error flags.
     records : Out(stream.Signature(RECORD_LAYOUT))
         Latched records, oldest first.
+    mark, mark_record : Out(1), Out(RECORD_LAYOUT)
+        Strobe and record of every mark crossing, FIFO or not (one cycle after the crossing).
     timebase : Out(64)
         Ticks since reset.
     rlg_count, bias_count, plat_count : Out(signed(32))
@@ -68,6 +70,7 @@ class AcquisitionCore(wiring.Component):
             "bias_cpr": In(PHASE_WIDTH), "mark_pos": In(PHASE_WIDTH),
             "plat_moving": In(1), "seq_state": In(3), "clear_errors": In(1),
             "records": Out(stream.Signature(RECORD_LAYOUT)),
+            "mark": Out(1), "mark_record": Out(RECORD_LAYOUT),
             "timebase": Out(TIMEBASE_WIDTH),
             "rlg_count": Out(signed(COUNT_WIDTH)),
             "bias_count": Out(signed(COUNT_WIDTH)),
@@ -164,5 +167,7 @@ class AcquisitionCore(wiring.Component):
             self.plat_homed.eq(latch.plat_homed),
             self.phase.eq(latch.phase),
             self.seq.eq(latch.seq),
+            self.mark.eq(latch.mark),
+            self.mark_record.eq(latch.mark_record),
         ]
         return m

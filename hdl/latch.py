@@ -56,6 +56,9 @@ class RevolutionLatch(wiring.Component):
         the next record written.
     plat_load : Out(1)
         Zero the platform count in this cycle (first platform index).
+    mark, mark_record : Out(1), Out(RECORD_LAYOUT)
+        Strobe, one cycle after every mark crossing, with its record, whether or not the FIFO
+        took it (for the sequencer and the accumulator).
     index_seen, plat_homed : Out(1)
         The bias / platform index has been seen since reset.
     phase : Out(24)
@@ -76,6 +79,7 @@ class RevolutionLatch(wiring.Component):
             "plat_moving": In(1), "seq_state": In(3),
             "rec_data": Out(RECORD_LAYOUT), "rec_en": Out(1), "rec_rdy": In(1),
             "plat_load": Out(1),
+            "mark": Out(1), "mark_record": Out(RECORD_LAYOUT),
             "index_seen": Out(1), "plat_homed": Out(1),
             "phase": Out(PHASE_WIDTH),
             "seq": Out(SEQ_WIDTH, init=seq_init),
@@ -221,7 +225,8 @@ class RevolutionLatch(wiring.Component):
         # One register stage between the latch and the FIFO: ``rec_rdy`` must say whether there
         # is room for a record in the next cycle, counting the one this stage is writing.
         written = mark & self.rec_rdy
-        m.d.sync += [self.rec_en.eq(written), self.rec_data.eq(rec)]
+        m.d.sync += [self.rec_en.eq(written), self.rec_data.eq(rec), self.mark.eq(mark)]
+        m.d.comb += self.mark_record.eq(self.rec_data)
 
         with m.If(mark):
             m.d.sync += [

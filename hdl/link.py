@@ -8,7 +8,7 @@ is busy is dropped and counted (``busy_drops``); the host sends one command and 
 """
 
 from amaranth import Module, Signal, Cat, Const, Mux
-from amaranth.lib import wiring, stream, memory
+from amaranth.lib import wiring, stream, memory, fifo
 from amaranth.lib.wiring import In, Out
 
 from .framing import CONTENT_LAYOUT, Deframer, Framer, BUFFER_DEPTH
@@ -89,7 +89,19 @@ class Link(wiring.Component):
         m.submodules.deframer = deframer = Deframer()
         m.submodules.framer = framer = Framer()
         wiring.connect(m, wiring.flipped(self.rx), deframer.rx)
-        wiring.connect(m, framer.tx, wiring.flipped(self.tx))
+        # small FIFOs before and after the framer keep the valid/ready paths short
+        m.submodules.content_fifo = content_fifo = fifo.SyncFIFOBuffered(width=CONTENT_LAYOUT.size,
+                                                                         depth=4)
+        m.submodules.wire_fifo = wire_fifo = fifo.SyncFIFOBuffered(width=8, depth=4)
+        m.d.comb += [
+            framer.content.valid.eq(content_fifo.r_rdy),
+            framer.content.payload.eq(content_fifo.r_data),
+            content_fifo.r_en.eq(framer.content.ready),
+            wire_fifo.w_en.eq(framer.tx.valid), wire_fifo.w_data.eq(framer.tx.payload),
+            framer.tx.ready.eq(wire_fifo.w_rdy),
+            self.tx.valid.eq(wire_fifo.r_rdy), self.tx.payload.eq(wire_fifo.r_data),
+            wire_fifo.r_en.eq(self.tx.ready),
+        ]
         m.d.comb += [
             self.frames_ok.eq(deframer.frames_ok), self.crc_errors.eq(deframer.crc_errors),
             self.framing_errors.eq(deframer.framing_errors), self.busy_drops.eq(deframer.busy_drops),
@@ -264,16 +276,19 @@ class Link(wiring.Component):
         # ---------------- response source: the transmit buffer ----------------
         resp_src = stream.Signature(CONTENT_LAYOUT).create()
         idx = Signal(9)
-        fetched = Signal()
+        fetched = Signal(2)          # 0: address set, 1: memory output valid, 2: byte registered
         started = Signal()
         m.d.comb += [tx_r.addr.eq(idx), send_busy.eq(started)]
         with m.If(send_go):
             m.d.sync += [started.eq(1), idx.eq(0), fetched.eq(0)]
+        byte = Signal(8)
         with m.Elif(started):
-            with m.If(~fetched):
+            with m.If(fetched == 0):
                 m.d.sync += fetched.eq(1)                    # tx_r.data holds byte idx next cycle
+            with m.Elif(fetched == 1):
+                m.d.sync += [byte.eq(tx_r.data), fetched.eq(2)]
             with m.Else():
-                m.d.comb += [resp_src.valid.eq(1), resp_src.payload.data.eq(tx_r.data),
+                m.d.comb += [resp_src.valid.eq(1), resp_src.payload.data.eq(byte),
                              resp_src.payload.last.eq(idx + 1 == send_len)]
                 with m.If(resp_src.ready):
                     m.d.sync += [idx.eq(idx + 1), fetched.eq(0)]
@@ -281,13 +296,19 @@ class Link(wiring.Component):
                         m.d.sync += started.eq(0)
 
         # ---------------- record and fault frames ----------------
-        m.submodules.rec_src = rec_src = _ShiftSource(3 + RECORD_BYTES)
-        rec_header = Cat(Const(PROTOCOL_VERSION, 8), Const(FrameType.RECORD, 8), Const(0, 8))
+        # records: bytes picked straight from the FIFO's output, which holds still until popped
+        rec_src = stream.Signature(CONTENT_LAYOUT).create()
+        rec_idx = Signal(range(3 + RECORD_BYTES))
+        rec_bytes = Cat(Const(PROTOCOL_VERSION, 8), Const(FrameType.RECORD, 8), Const(0, 8),
+                        self.records.payload.as_value())
         m.d.comb += [
-            rec_src.value.eq(Cat(rec_header, self.records.payload.as_value())),
-            rec_src.load.eq(self.stream_enable & self.records.valid),
-            self.records.ready.eq(self.stream_enable & ~rec_src.busy),
+            rec_src.valid.eq(self.stream_enable & self.records.valid),
+            rec_src.payload.data.eq(rec_bytes.word_select(rec_idx, 8)),
+            rec_src.payload.last.eq(rec_idx == 2 + RECORD_BYTES),
         ]
+        with m.If(rec_src.valid & rec_src.ready):
+            m.d.sync += rec_idx.eq(Mux(rec_src.payload.last, 0, rec_idx + 1))
+            m.d.comb += self.records.ready.eq(rec_src.payload.last)
         m.submodules.fault_src = fault_src = _ShiftSource(3 + 4)
         fault_pending = Signal()
         fault_value = Signal(32)
@@ -302,7 +323,7 @@ class Link(wiring.Component):
         ]
 
         # ---------------- arbiter: one whole frame at a time ----------------
-        sources = [resp_src, fault_src.content, rec_src.content]
+        sources = [resp_src, fault_src.content, rec_src]
         owner = Signal(range(len(sources) + 1), init=len(sources))   # len(sources): nobody
         with m.If(owner == len(sources)):
             for i, src in reversed(list(enumerate(sources))):
@@ -310,8 +331,9 @@ class Link(wiring.Component):
                     m.d.sync += owner.eq(i)
         for i, src in enumerate(sources):
             with m.If(owner == i):
-                m.d.comb += [framer.content.valid.eq(src.valid),
-                             framer.content.payload.eq(src.payload), src.ready.eq(framer.content.ready)]
-                with m.If(src.valid & framer.content.ready & src.payload.last):
+                m.d.comb += [content_fifo.w_en.eq(src.valid),
+                             content_fifo.w_data.eq(src.payload.as_value()),
+                             src.ready.eq(content_fifo.w_rdy)]
+                with m.If(src.valid & content_fifo.w_rdy & src.payload.last):
                     m.d.sync += owner.eq(len(sources))
         return m

@@ -5,7 +5,7 @@ from the gateware), ``rw`` registers outputs holding what the host wrote, ``cmd`
 pulsing for one cycle per write. The link reaches them through a word bus.
 """
 
-from amaranth import Module, Signal, Cat
+from amaranth import Module, Signal, Cat, Mux
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -28,7 +28,8 @@ class RegisterFile(wiring.Component):
         Word address.
     r_en : In(1)
         Read strobe: ``r_data`` holds the word in the next cycle. Reading the first word of a wide
-        ``ro`` register latches its other words, which later reads return.
+        ``ro`` register latches its other words in the (single, shared) shadow, which later reads
+        of that register return until the first word of another wide register is read.
     r_data : Out(32)
         Read data, one cycle after ``r_en``.
     w_en, w_data : In(1), In(32)
@@ -57,6 +58,12 @@ class RegisterFile(wiring.Component):
             if reg.access is Access.CMD:
                 m.d.sync += getattr(self, port_name(reg)).eq(0)
 
+        # One shadow for all wide ro registers: reading the first word of one latches its other
+        # words and makes it the shadow's owner; reading a later word of the owner returns the
+        # shadow, of any other register the live value.
+        wide = [reg for reg in self.regs if reg.access is Access.RO and reg.words > 1]
+        shadow = Signal(32 * max((reg.words - 1 for reg in wide), default=1))
+        owner = Signal(range(len(wide) + 1), init=len(wide))
         with m.If(self.r_en):
             with m.Switch(self.addr):
                 for reg in self.regs:
@@ -64,13 +71,16 @@ class RegisterFile(wiring.Component):
                     if reg.access is Access.CMD:
                         continue
                     padded = Cat(port, Signal(reg.words * 32 - reg.width))
-                    if reg.access is Access.RO and reg.words > 1:
-                        shadow = Signal(32 * (reg.words - 1), name=f"{port_name(reg)}_shadow")
+                    if reg in wide:
+                        index = wide.index(reg)
                         with m.Case(reg.address):
-                            m.d.sync += [self.r_data.eq(padded[:32]), shadow.eq(padded[32:])]
+                            m.d.sync += [self.r_data.eq(padded[:32]), shadow.eq(padded[32:]),
+                                         owner.eq(index)]
                         for k in range(1, reg.words):
                             with m.Case(reg.address + k):
-                                m.d.sync += self.r_data.eq(shadow[32 * (k - 1):32 * k])
+                                m.d.sync += self.r_data.eq(Mux(owner == index,
+                                                               shadow[32 * (k - 1):32 * k],
+                                                               padded[32 * k:32 * (k + 1)]))
                     else:
                         for k in range(reg.words):
                             with m.Case(reg.address + k):

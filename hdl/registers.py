@@ -3,7 +3,8 @@ twin and ``docs/registers.md`` are all derived from :data:`REGISTERS`.
 
 Registers are 32-bit words at word addresses. A register wider than 32 bits takes consecutive
 addresses, least significant word first; reading its first word latches the others, so a burst
-read from the first word is atomic. Access:
+read from the first word is atomic (one latch is shared by all wide registers: read each wide
+register first word first, without reading another wide register in between). Access:
 
 * ``ro``  status from the gateware; writes are ignored (acknowledged, no effect);
 * ``rw``  configuration held in the register file, read back as written;

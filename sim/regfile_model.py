@@ -1,6 +1,6 @@
 """Model of the register file (:class:`hdl.regfile.RegisterFile`) with the gateware's semantics:
 ``rw`` values masked to their width, ``cmd`` writes delivered as pulses, ``ro`` values from a
-callback, the shadow of wide ``ro`` registers latched when their first word is read."""
+callback, the one shadow shared by the wide ``ro`` registers latched when a first word is read."""
 
 from hdl.registers import REGISTERS, Access
 
@@ -17,7 +17,8 @@ class RegisterFileModel:
         self.on_command = on_command or (lambda reg, bits: None)
         self.on_write = on_write or (lambda reg: None)
         self.values = {r.name: r.reset for r in regs if r.access is Access.RW}
-        self.shadows = {r.name: 0 for r in regs if r.access is Access.RO and r.words > 1}
+        self.shadow = 0
+        self.owner = None       # the wide ro register whose upper words the shadow holds
 
     def __getitem__(self, name):
         return self.values[name]
@@ -39,9 +40,11 @@ class RegisterFileModel:
         if reg.words == 1:
             return value
         if k == 0:
-            self.shadows[reg.name] = value >> 32
+            self.shadow, self.owner = value >> 32, reg.name
             return value & 0xFFFF_FFFF
-        return (self.shadows[reg.name] >> (32 * (k - 1))) & 0xFFFF_FFFF
+        if self.owner == reg.name:
+            return (self.shadow >> (32 * (k - 1))) & 0xFFFF_FFFF
+        return (value >> (32 * k)) & 0xFFFF_FFFF
 
     def write_word(self, address, word):
         found = self.regs.at(address)

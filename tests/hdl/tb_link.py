@@ -209,10 +209,11 @@ async def records_and_faults_stream(dut):
         await FallingEdge(dut.clk)
         dut.records__payload.value = v
         dut.records__valid.value = 1
-        while True:
-            await RisingEdge(dut.clk)
+        while True:                      # ready seen mid-cycle: the record goes at the next edge
             await ReadOnly()
-            if int(dut.records__ready.value):
+            taken = int(dut.records__ready.value)
+            await RisingEdge(dut.clk)
+            if taken:
                 break
         await FallingEdge(dut.clk)
         dut.records__valid.value = 0
