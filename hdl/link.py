@@ -57,7 +57,7 @@ class Link(wiring.Component):
     tx : Out(stream.Signature(8))
         Bytes to the UART transmitter.
     addr, r_en, r_data, w_en, w_data
-        Register bus (see :class:`hdl.regfile.RegisterFile`).
+        Register bus (see :class:`hdl.regfile.RegisterFile`; read data two cycles after r_en).
     records : In(stream.Signature(RECORD_LAYOUT))
         Latched records; taken and sent as RECORD frames while ``stream_enable`` is high.
     stream_enable : In(1)
@@ -127,6 +127,7 @@ class Link(wiring.Component):
         rd_idx = Signal(9)               # next receive-buffer byte to read
         got = Signal(4)                  # header bytes captured
         word = Signal(32)
+        bus_addr = Signal(range(regs.size + MAX_BURST))   # register address of word k
         k = Signal(range(MAX_BURST + 1)) # words done
         nb = Signal(3)                   # bytes of the current word done
         out_len = Signal(9)              # response bytes written
@@ -172,6 +173,7 @@ class Link(wiring.Component):
                         m.d.sync += err_code.eq(ErrorCode.BAD_ADDRESS)
                         m.next = "ERROR"
                     with m.Else():
+                        m.d.sync += bus_addr.eq(base)
                         m.next = "ACK_HEADER"
                 with m.Elif(ftype == FrameType.WRITE):
                     with m.If(length != 8 + 4 * count):
@@ -184,7 +186,7 @@ class Link(wiring.Component):
                         m.d.sync += err_code.eq(ErrorCode.BAD_ADDRESS)
                         m.next = "ERROR"
                     with m.Else():
-                        m.d.sync += rd_idx.eq(6)
+                        m.d.sync += [rd_idx.eq(6), bus_addr.eq(base)]
                         m.next = "WRITE_FETCH"
                 with m.Elif(ftype == FrameType.STREAM):
                     with m.If(length != 6):
@@ -207,8 +209,8 @@ class Link(wiring.Component):
                     m.d.sync += [rd_idx.eq(rd_idx), nb.eq(0)]
                     m.next = "WRITE_WORD"
             with m.State("WRITE_WORD"):
-                m.d.comb += [self.addr.eq(base + k), self.w_en.eq(1), self.w_data.eq(word)]
-                m.d.sync += k.eq(k + 1)
+                m.d.comb += [self.addr.eq(bus_addr), self.w_en.eq(1), self.w_data.eq(word)]
+                m.d.sync += [k.eq(k + 1), bus_addr.eq(bus_addr + 1)]
                 with m.If(k + 1 == count):
                     m.next = "ACK_HEADER"
                 with m.Else():
@@ -227,8 +229,10 @@ class Link(wiring.Component):
                     with m.If(ftype == FrameType.WRITE):
                         m.next = "SEND"
             with m.State("READ_ADDR"):
-                m.d.comb += [self.addr.eq(base + k), self.r_en.eq(1)]
-                m.d.sync += nb.eq(0)
+                m.d.comb += [self.addr.eq(bus_addr), self.r_en.eq(1)]
+                m.d.sync += [nb.eq(0), bus_addr.eq(bus_addr + 1)]
+                m.next = "READ_WAIT"
+            with m.State("READ_WAIT"):                   # READ_LATENCY is 2
                 m.next = "READ_DATA"
             with m.State("READ_DATA"):
                 with m.If(nb == 0):

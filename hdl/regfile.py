@@ -5,13 +5,16 @@ from the gateware), ``rw`` registers outputs holding what the host wrote, ``cmd`
 pulsing for one cycle per write. The link reaches them through a word bus.
 """
 
-from amaranth import Module, Signal, Cat, Mux
+from amaranth import Module, Signal, Cat, Mux, Array
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .registers import REGISTERS, Access
 
-__all__ = ["RegisterFile", "port_name"]
+__all__ = ["RegisterFile", "port_name", "READ_LATENCY"]
+
+#: Cycles from ``r_en`` to ``r_data``.
+READ_LATENCY = 2
 
 
 def port_name(reg):
@@ -27,11 +30,11 @@ class RegisterFile(wiring.Component):
     addr : In(range(regs.size))
         Word address.
     r_en : In(1)
-        Read strobe: ``r_data`` holds the word in the next cycle. Reading the first word of a wide
+        Read strobe: ``r_data`` holds the word two cycles later (:data:`READ_LATENCY`). Reading the first word of a wide
         ``ro`` register latches its other words in the (single, shared) shadow, which later reads
         of that register return until the first word of another wide register is read.
     r_data : Out(32)
-        Read data, one cycle after ``r_en``.
+        Read data, :data:`READ_LATENCY` cycles after ``r_en``.
     w_en, w_data : In(1), In(32)
         Write strobe and data: ``rw`` words take the data (bits beyond the width are dropped),
         ``cmd`` registers pulse the written bits in the next cycle, ``ro`` words ignore it.
@@ -64,29 +67,37 @@ class RegisterFile(wiring.Component):
         wide = [reg for reg in self.regs if reg.access is Access.RO and reg.words > 1]
         shadow = Signal(32 * max((reg.words - 1 for reg in wide), default=1))
         owner = Signal(range(len(wide) + 1), init=len(wide))
+
+        # Reads in two stages: a 16-word group's mux, then the group.
+        words = {}
+        for reg in self.regs:
+            if reg.access is Access.CMD:
+                continue
+            port = getattr(self, port_name(reg))
+            padded = Cat(port, Signal(reg.words * 32 - reg.width))
+            for k in range(reg.words):
+                live = padded[32 * k:32 * (k + 1)]
+                if reg in wide and k > 0:
+                    live = Mux(owner == wide.index(reg), shadow[32 * (k - 1):32 * k], live)
+                words[reg.address + k] = live
+        n_groups = (self.regs.size + 15) // 16
+        groups = [Signal(32, name=f"group{g}") for g in range(n_groups)]
+        high = Signal(range(n_groups))
         with m.If(self.r_en):
-            with m.Switch(self.addr):
-                for reg in self.regs:
+            m.d.sync += high.eq(self.addr[4:])
+            for g, group in enumerate(groups):
+                with m.Switch(self.addr[:4]):
+                    for i in range(16):
+                        if 16 * g + i in words:
+                            with m.Case(i):
+                                m.d.sync += group.eq(words[16 * g + i])
+                    with m.Default():
+                        m.d.sync += group.eq(0)
+            for reg in wide:
+                with m.If(self.addr == reg.address):
                     port = getattr(self, port_name(reg))
-                    if reg.access is Access.CMD:
-                        continue
-                    padded = Cat(port, Signal(reg.words * 32 - reg.width))
-                    if reg in wide:
-                        index = wide.index(reg)
-                        with m.Case(reg.address):
-                            m.d.sync += [self.r_data.eq(padded[:32]), shadow.eq(padded[32:]),
-                                         owner.eq(index)]
-                        for k in range(1, reg.words):
-                            with m.Case(reg.address + k):
-                                m.d.sync += self.r_data.eq(Mux(owner == index,
-                                                               shadow[32 * (k - 1):32 * k],
-                                                               padded[32 * k:32 * (k + 1)]))
-                    else:
-                        for k in range(reg.words):
-                            with m.Case(reg.address + k):
-                                m.d.sync += self.r_data.eq(padded[32 * k:32 * (k + 1)])
-                with m.Default():
-                    m.d.sync += self.r_data.eq(0)
+                    m.d.sync += [shadow.eq(port[32:]), owner.eq(wide.index(reg))]
+        m.d.sync += self.r_data.eq(Array(groups)[high])
 
         with m.If(self.w_en):
             with m.Switch(self.addr):
