@@ -23,9 +23,10 @@ test: install
 sim: install
 	$(PY) -m pytest -m cocotb
 
-## one bitstream and its report: make bitstream BOARD=ulx3s-25f | icehx8k-evn
+## one bitstream and its report: make bitstream BOARD=ulx3s-25f | icehx8k-evn [VARIANT=instrument]
+VARIANT ?= bringup
 bitstream: install
-	$(PY) -m hdl.build $(BOARD)
+	$(PY) -m hdl.build $(BOARD) --variant $(VARIANT)
 
 clean:
 	rm -rf build

@@ -28,7 +28,7 @@ from pathlib import Path
 from amaranth.build import Resource, Pins, Attrs
 
 from .core import PIN_NAMES
-from .top import AcquisitionTop, INPUT_NAMES, OUTPUT_NAMES, system_clock
+from .top import AcquisitionTop, VARIANTS, INPUT_NAMES, OUTPUT_NAMES, system_clock
 
 __all__ = ["BOARDS", "SIGNALS", "PinRow", "load_pinout", "check_pinout", "pinout_resources",
            "build", "main"]
@@ -431,14 +431,15 @@ def _utilization(report, family):
                 lutram_used=lutram_used, lutram_total=lutram_total)
 
 
-def build(board_name, out_dir=None, *, verbose=True):
+def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
     """Build ``board_name`` into ``out_dir`` (default ``build/BOARD``); returns the report dict.
 
     Raises ``subprocess.CalledProcessError`` if the toolchain fails without leaving a nextpnr
     report. A timing failure is not an exception: ``report["timing_met"]`` is False.
     """
     board = BOARDS[board_name]
-    out_dir = Path(out_dir if out_dir is not None else Path("build") / board_name)
+    default_dir = Path("build") / (board_name if variant == "bringup" else f"{board_name}-{variant}")
+    out_dir = Path(out_dir if out_dir is not None else default_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in (out_dir / NEXTPNR_REPORT, out_dir / "report.json", out_dir / "top.bit",
                   out_dir / "top.bin"):
@@ -448,15 +449,25 @@ def build(board_name, out_dir=None, *, verbose=True):
     env = tool_environment()
 
     t0 = time.monotonic()
-    platform = board.make_platform()
     rows = load_pinout(board.pinout_path)
-    platform.add_resources(pinout_resources(board, platform, rows))
-    top = AcquisitionTop()
+
+    def make_platform():
+        platform = board.make_platform()
+        platform.add_resources(pinout_resources(board, platform, rows))
+        return platform
+
+    # The design's identity is the hash of its build plan with BUILD_HASH = 0; the bitstream
+    # carries the first 64 bits of it in BUILD_HASH, which the host checks after loading.
+    plan = make_platform().prepare(AcquisitionTop(variant=variant), name="top",
+                                   nextpnr_opts=NEXTPNR_OPTS)
+    _relative_sources(plan)
+    build_hash = _plan_hash(plan)
+    platform = make_platform()
     clock = system_clock(platform)
+    top = AcquisitionTop(variant=variant, build_hash=int(build_hash[:16], 16))
     plan = platform.build(top, name="top", build_dir=str(out_dir), do_build=False,
                           nextpnr_opts=NEXTPNR_OPTS)
     _relative_sources(plan)
-    build_hash = _plan_hash(plan)
     constrained = _constrained_pins(plan)
     t1 = time.monotonic()
     error = None
@@ -487,6 +498,7 @@ def build(board_name, out_dir=None, *, verbose=True):
     timing_met = bool(fmax["achieved"] >= fmax["constraint"]) and error is None
     report = {
         "board": board_name,
+        "variant": variant,
         "platform": board.platform,
         "device": _device(platform),
         "clock_mhz": clock.mhz,
@@ -557,11 +569,14 @@ def main(argv=None):
         prog="nf-build", description="Build the acquisition bitstream for one board and write "
         "its report.json (exit 1: timing not met, 2: build failed).")
     parser.add_argument("board", choices=sorted(BOARDS))
+    parser.add_argument("--variant", choices=VARIANTS, default="bringup",
+                        help="bringup: the acquisition core with a raw record dump (default); "
+                             "instrument: the whole board")
     parser.add_argument("--out", type=Path, default=None,
                         help="build directory (default: build/BOARD)")
     args = parser.parse_args(argv)
     try:
-        report = build(args.board, args.out)
+        report = build(args.board, args.out, variant=args.variant)
     except (subprocess.CalledProcessError, FileNotFoundError, ValueError) as exc:
         print(f"nf-build: {args.board}: build failed: {exc}", file=sys.stderr)
         return 2

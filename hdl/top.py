@@ -1,11 +1,7 @@
-"""Board top: PLL system clock, acquisition core and the raw record dump over the board's UART.
+"""Board top: PLL system clock and reset around :class:`hdl.instrument.Instrument`.
 
 The board pins come from the pinout tables in ``constraints/`` (see :mod:`hdl.build`); the clock
 and the UART are the board's own amaranth-boards resources (``default_clk``, ``"uart"``).
-
-This is the bring-up top. The bias sequencer and the platform motion controller come later: until
-then the motor outputs sit at their inactive levels, and the e-stop and drive-fault inputs are only
-synchronised and shown on LEDs.
 """
 
 import math
@@ -19,20 +15,21 @@ from amaranth.vendor import LatticePlatform, SiliconBluePlatform
 from .core import AcquisitionCore, PIN_NAMES
 from .params import CoreParams
 from .record_dump import RecordDump
-from .uart_tx import UARTTransmitter
+from .uart import UARTTransmitter
 
-__all__ = ["SystemClock", "SYSTEM_CLOCKS", "system_clock", "AcquisitionTop",
-           "INPUT_NAMES", "OUTPUT_NAMES", "BIAS_CPR", "MARK_POS", "BAUD"]
+__all__ = ["SystemClock", "SYSTEM_CLOCKS", "system_clock", "AcquisitionTop", "VARIANTS",
+           "INPUT_NAMES", "OUTPUT_NAMES", "BAUD"]
 
-#: Digital inputs besides the core's quadrature lines (synchronised, shown on LEDs for now).
-INPUT_NAMES = ("estop", "plat_fault", "bias_fault")
-#: Motor outputs, held at their inactive (logical 0) level until the sequencer and motion
-#: controller exist.
-OUTPUT_NAMES = ("plat_step", "plat_dir", "plat_en", "bias_dir", "bias_en")
-#: Bias-encoder counts per revolution (x4) tied to the core until the register file exists.
+#: What a top contains: "bringup" is the acquisition core with a raw record dump on the UART
+#: (no commands, motors off); "instrument" is the whole board (hdl.instrument).
+VARIANTS = ("bringup", "instrument")
+#: Bias-encoder counts per revolution and mark position of the bring-up top (no registers).
 BIAS_CPR = 16384
-#: Mark position, counts from the bias index, tied to the core until the register file exists.
 MARK_POS = 0
+#: Digital inputs besides the core's quadrature lines (hdl.instrument.INPUT_PINS).
+INPUT_NAMES = ("estop", "plat_fault", "bias_fault")
+#: Motor outputs (hdl.instrument.OUTPUT_PINS).
+OUTPUT_NAMES = ("plat_step", "plat_dir", "plat_en", "bias_dir", "bias_en")
 #: Bit rate of the bring-up UART, bit/s.
 BAUD = 3_000_000
 #: Time the PLL must have been locked before the ``sync`` domain leaves reset, s. More than the
@@ -125,25 +122,22 @@ def _pll(clock, clk_in, clk_out, locked):
 
 
 class AcquisitionTop(Elaboratable):
-    """The acquisition core on a board, records dumped raw over the board's UART at 3 Mbaud.
+    """A board top (``variant`` in :data:`VARIANTS`), the UART on the board's USB bridge at ``baud``.
 
     Clocking: the board oscillator feeds a PLL (:data:`SYSTEM_CLOCKS`) whose output is the
     ``sync`` domain clock; ``sync`` is held in reset until the PLL has been locked for
-    :data:`RESET_HOLD` seconds.
-
-    Connections: the core's quadrature/index inputs from the pinout-table pins of the same name;
-    ``bias_cpr`` = :data:`BIAS_CPR`, ``mark_pos`` = :data:`MARK_POS`, ``plat_moving``,
-    ``seq_state`` and ``clear_errors`` = 0; records through :class:`~hdl.record_dump.RecordDump`
-    and :class:`~hdl.uart_tx.UARTTransmitter` (divisor ``round(f_clk / baud)``) to ``uart.tx``.
-
-    LEDs: 0 e-stop, 1 platform drive fault, 2 bias drive fault, 3 bias index seen,
-    4 platform index seen, 5 any decoder error (sticky flag or error counter non-zero),
-    6 a record was lost, 7 heartbeat (about 0.7 Hz, from the time base).
+    :data:`RESET_HOLD` seconds. Pins: the pinout-table pins of the same names as the
+    instrument's ports; LEDs as :class:`hdl.instrument.Instrument` describes. ``build_hash`` is
+    the value of the BUILD_HASH register (see :func:`hdl.build.build`).
     """
 
-    def __init__(self, *, params=CoreParams(), baud=BAUD):
+    def __init__(self, *, variant="bringup", params=CoreParams(), baud=BAUD, build_hash=0):
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, not {variant!r}")
+        self.variant = variant
         self.params = params
         self.baud = baud
+        self.build_hash = build_hash
         self.clock = None    # the SystemClock, known once elaborated for a platform
         self.divisor = None  # UART clock cycles per bit, likewise
 
@@ -179,6 +173,32 @@ class AcquisitionTop(Elaboratable):
             m.d.por += timer.eq(timer + 1)
         m.d.comb += ResetSignal("sync").eq(~ready)
 
+        if self.variant == "instrument":
+            self._instrument(m, platform, f_clk)
+        else:
+            self._bringup(m, platform, f_clk)
+        return m
+
+    def _instrument(self, m, platform, f_clk):
+        """The whole board: :class:`hdl.instrument.Instrument`."""
+        from .instrument import Instrument, InstrumentParams, INPUT_PINS, OUTPUT_PINS
+        assert (INPUT_PINS, OUTPUT_PINS) == (INPUT_NAMES, OUTPUT_NAMES)
+        self.divisor = round(f_clk / self.baud)
+        m.submodules.instrument = inst = Instrument(params=InstrumentParams(
+            clock_hz=round(f_clk), baud=self.baud, core=self.params, build_hash=self.build_hash))
+        for name in PIN_NAMES + INPUT_NAMES:
+            m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
+        for name in OUTPUT_NAMES:
+            m.d.comb += self._output(m, platform, name).eq(getattr(inst, name))
+        uart = platform.request("uart", 0, dir="-")
+        m.submodules.uart_rx_buf = uart_rx_buf = io.Buffer("i", uart.rx)
+        m.submodules.uart_tx_buf = uart_tx_buf = io.Buffer("o", uart.tx)
+        m.d.comb += [inst.uart_rx.eq(uart_rx_buf.i), uart_tx_buf.o.eq(inst.uart_tx)]
+        for i in range(8):
+            m.d.comb += self._output(m, platform, "led", i).eq(inst.leds[i])
+
+    def _bringup(self, m, platform, f_clk):
+        """The acquisition core alone, its records sent raw over the UART (bring-up)."""
         # Acquisition core.
         m.submodules.core = core = AcquisitionCore(params=self.params)
         for name in PIN_NAMES:
@@ -202,11 +222,11 @@ class AcquisitionTop(Elaboratable):
         m.submodules.uart_tx_buf = uart_tx_buf = io.Buffer("o", uart.tx)
         m.d.comb += uart_tx_buf.o.eq(uart_tx.tx)
 
-        # Motor outputs: inactive until the sequencer and the motion controller exist.
+        # Motor outputs: inactive (no sequencer or motion controller in bring-up).
         for name in OUTPUT_NAMES:
             m.d.comb += self._output(m, platform, name).eq(0)
 
-        # E-stop and drive faults: synchronised, on LEDs for now.
+        # E-stop and drive faults: synchronised, on LEDs.
         inputs = {}
         for name in INPUT_NAMES:
             inputs[name] = Signal(name=f"{name}_sync")
@@ -224,7 +244,6 @@ class AcquisitionTop(Elaboratable):
                 core.timebase[heartbeat_bit]]
         for i, value in enumerate(leds):
             m.d.comb += self._output(m, platform, "led", i).eq(value)
-        return m
 
     @staticmethod
     def _input(m, platform, name, number=0):

@@ -76,7 +76,7 @@ def _core_survives(report):
     assert ffs.get("hdl/timebase.py", 0) >= 64, ffs
     assert ffs.get("hdl/latch.py", 0) > 0, ffs
     assert ffs.get("hdl/conditioning.py", 0) > 0, ffs
-    assert ffs.get("hdl/uart_tx.py", 0) > 0 and ffs.get("hdl/record_dump.py", 0) > 0, ffs
+    assert ffs.get("hdl/uart.py", 0) > 0 and ffs.get("hdl/record_dump.py", 0) > 0, ffs
 
 
 @pytest.mark.synthesis
