@@ -128,6 +128,7 @@ _DEFS = (
     R("ACC_K", 48, A.RW, "RLG counts per bias-table revolution, 16 fractional bits", "counts/2^16",
       signed=True),
     R("ACC_STATUS", 32, A.RO, "[0] busy, [1] done, [10:2] samples taken, [31:16] flags"),
+    R("ACC_FIRST_SEQ", 32, A.RO, "sequence number of the dwell's first mark (sample point 0)"),
     R("ACC_SUM_A", 96, A.RO, "sum of the input increments C_N", "counts/2^16", signed=True),
     R("ACC_SUM_D", 96, A.RO, "sum of the durations D_N", "ticks"),
     R("ACC_START_A", 96, A.RO, "sum of C_0..C_(M-1)", "counts/2^16", signed=True),
