@@ -111,7 +111,7 @@ _DEFS = (
     R("PLAT_MOVE_STEPS", 32, A.RW, "open-loop steps of the main move, sign = direction", "steps", signed=True),
     R("PLAT_V_MAX", 32, A.RW, "cruise step rate, steps per tick x 2^32", "steps/tick/2^32"),
     R("PLAT_V_APPROACH", 32, A.RW, "final-approach step rate, steps per tick x 2^32", "steps/tick/2^32"),
-    R("PLAT_ACCEL", 32, A.RW, "step-rate change per tick, steps per tick^2 x 2^32", "steps/tick^2/2^32"),
+    R("PLAT_ACCEL", 32, A.RW, "step-rate change per tick, steps per tick^2 x 2^48", "steps/tick^2/2^48"),
     R("PLAT_TOLERANCE", 16, A.RW, "settled when |target - position| <= this", "counts", reset=2),
     R("PLAT_SETTLE", 32, A.RW, "time within tolerance before settled", "ticks"),
     R("PLAT_TIMEOUT", 32, A.RW, "fault when a move has not settled after this long (0: never)", "ticks"),

@@ -7,6 +7,7 @@ Set ``WAVES=1`` to record an FST waveform of every bench run (``build/sim/<bench
 import ast
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -87,10 +88,11 @@ class Bench:
             # Python warnings are errors inside the simulator too.
             "PYTHONWARNINGS": "error",
         }
+        # (exact name: cocotb's own testcase= matches any test whose name ends with it)
         return self.runner.test(
             hdl_toplevel=self.name,
             test_module=module,
-            testcase=testcase,
+            test_filter=None if testcase is None else rf"\.{re.escape(testcase)}$",
             build_dir=self.build_dir,
             test_dir=self.build_dir,
             extra_env=env,

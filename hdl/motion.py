@@ -1,0 +1,311 @@
+"""Platform motion: stepper step/dir/enable with a trapezoidal move, closed on the platform encoder.
+
+A move (``go``) has two parts:
+
+1. **Main move**, open loop: ``|move_steps|`` steps from a numerically controlled oscillator
+   (NCO: a 32-bit phase accumulator, one step per carry). Its increment starts at
+   ``v_approach``, grows by ``accel`` every tick up to ``v_max`` (ACCEL, then CRUISE) and shrinks
+   by ``accel`` every tick back to ``v_approach`` (DECEL). Braking starts when the steps still to
+   go are no more than the steps taken while accelerating: the ramp down mirrors the ramp up, so
+   it reaches ``v_approach`` at about the last step, with one counter and one comparator and no
+   multiplier. A short move brakes before reaching ``v_max`` (triangular profile).
+2. **Final approach**, closed loop: single steps at ``v_approach`` toward ``target`` while
+   ``|target - position| > tolerance``; then SETTLING: after ``settle_ticks`` ticks in a row
+   within tolerance the move is DONE (``settled``); leaving the tolerance restarts the approach.
+
+Units: velocities are NCO increments (steps per tick x 2**32). ``accel`` is added to a
+``32 + accel_frac``-bit increment register whose top 32 bits feed the NCO, i.e. ``accel`` is in
+steps per tick squared x 2**(32 + accel_frac); with 16 fractional bits at 100 MHz it spans
+35 .. 1.5e11 steps/s**2 (a plain 32-bit increment could not express a real stepper's ramp).
+Both velocities are clamped to ``2**32 // (2 * step_width)``, so a step pulse (``step_width``
+ticks high) is always followed by at least ``step_width`` ticks low.
+
+Direction: ``dir = 1`` is the step direction in which the encoder counts up, unless
+``dir_invert`` (then it counts up for ``dir = 0``). The sign of ``move_steps`` is the direction
+of encoder motion, as is that of the error. ``dir`` changes only at ``go`` (if ``move_steps`` !=
+0) or at an approach NCO carry that issues no step (the NCO is then restarted), so the next
+step edge comes at least ``2 * step_width`` ticks after a ``dir`` change, and an approach
+reversal at least ``step_width`` ticks after the previous pulse ended. (A ``go`` within
+``step_width`` ticks of the last step edge of the previous move could change ``dir`` while that
+pulse is still high; the host's command latency rules that out.)
+
+Faults (sticky until ``clear``, which returns to IDLE unless a level cause persists): timeout
+(``timeout_ticks`` = T != 0 and DONE not shown by cycle ``go + T + 1``: FAULT then shows from
+``go + T + 2``), not following (``follow_steps`` != 0 and that many steps issued since the
+encoder last changed: FAULT shows from the second cycle after the last one's rising edge),
+e-stop, drive fault. The two counter comparisons are registered (one cycle of latency, so no wide
+comparator feeds the fault priority logic); e-stop and drive fault act in the cycle they are
+sampled, in every state, IDLE included. On a fault ``step`` and ``enable`` are low from
+the next cycle (a pulse in progress is cut).
+
+Cycle conventions: inputs of cycle ``n`` are sampled by the edge that ends it. ``error`` is
+``target - position`` of the previous cycle, and the tolerance test is one cycle later still.
+The configuration velocities pass two register stages (stable two cycles before ``go``).
+Priority: fault > ``stop`` (any state but IDLE/FAULT -> IDLE, motor released; a pulse in
+progress completes) > ``go`` (from IDLE or DONE; ignored while moving, or with ``stop``).
+``enable`` is high from ``go`` through DONE (holding torque) until ``stop`` or a fault.
+``settled`` is set on reaching DONE and cleared by ``go`` or a fault.
+"""
+
+import enum
+
+from amaranth import Module, Signal, Cat, Mux, signed
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["PlatformMotion", "MotionState", "MOT_CAUSE_TIMEOUT", "MOT_CAUSE_FOLLOW",
+           "MOT_CAUSE_ESTOP", "MOT_CAUSE_DRIVE", "velocity_cap"]
+
+
+class MotionState(enum.IntEnum):
+    """Value of :attr:`PlatformMotion.state` (3 bits)."""
+    IDLE = 0
+    ACCEL = 1
+    CRUISE = 2
+    DECEL = 3
+    APPROACH = 4
+    SETTLING = 5
+    DONE = 6
+    FAULT = 7
+
+
+#: ``fault_cause`` bits.
+MOT_CAUSE_TIMEOUT = 1 << 0
+MOT_CAUSE_FOLLOW = 1 << 1
+MOT_CAUSE_ESTOP = 1 << 2
+MOT_CAUSE_DRIVE = 1 << 3
+
+
+def velocity_cap(step_width):
+    """Largest NCO increment the controller uses: a carry at most every ``2 * step_width``
+    ticks."""
+    return (1 << 32) // (2 * step_width)
+
+
+class PlatformMotion(wiring.Component):
+    """Step/dir/enable generator for the platform turntable.
+
+    Parameters
+    ----------
+    step_width : int
+        Step pulse width, ticks (e.g. 100 = 1 us at 100 MHz); also the minimum low time.
+    accel_frac : int
+        Fractional bits of the increment register below the NCO's 32 (``accel``'s scale).
+
+    Ports
+    -----
+    position, target : In(signed(32))
+        Platform encoder count; target count.
+    move_steps : In(signed(32))
+        Steps of the open-loop main move (host: from the gear ratio); sign = encoder direction.
+    v_max, v_approach : In(32)
+        Cruise and approach/start velocities, steps/tick x 2**32.
+    accel : In(32)
+        Increment change per tick while ramping, steps/tick**2 x 2**(32 + accel_frac).
+    tolerance : In(16)
+        Counts: the move is within tolerance when ``|target - position| <= tolerance``.
+    settle_ticks : In(32)
+        Ticks within tolerance before DONE (0 acts as 1).
+    timeout_ticks : In(32)
+        Ticks from ``go`` to DONE before a timeout fault; 0 disables.
+    follow_steps : In(16)
+        Steps without an encoder change before a not-following fault; 0 disables.
+    dir_invert : In(1)
+        The encoder counts up when ``dir`` = 0.
+    go, stop, clear : In(1)
+        One-cycle commands.
+    estop, drive_fault : In(1)
+        Levels, already synchronised.
+    step, dir, enable : Out(1)
+        To the stepper driver (registers).
+    moving : Out(1)
+        A move is in progress (ACCEL .. SETTLING).
+    settled : Out(1)
+        The last move reached DONE; cleared by ``go`` and by a fault.
+    state : Out(3)
+        :class:`MotionState`.
+    error : Out(signed(32))
+        ``target - position``, counts (wrapping).
+    steps_issued : Out(32)
+        Step pulses since the last ``go``.
+    fault : Out(1)
+        Sticky until a successful ``clear``.
+    fault_cause : Out(4)
+        Sticky causes: bit 0 timeout, 1 not following, 2 e-stop, 3 drive fault.
+    """
+
+    def __init__(self, *, step_width=100, accel_frac=16):
+        if step_width < 1:
+            raise ValueError(f"step_width must be >= 1 tick, not {step_width}")
+        if not 0 <= accel_frac <= 32:
+            raise ValueError(f"accel_frac must be 0..32, not {accel_frac}")
+        self.step_width = step_width
+        self.accel_frac = accel_frac
+        self.v_cap = velocity_cap(step_width)
+        super().__init__({
+            "position": In(signed(32)), "target": In(signed(32)), "move_steps": In(signed(32)),
+            "v_max": In(32), "v_approach": In(32), "accel": In(32),
+            "tolerance": In(16), "settle_ticks": In(32), "timeout_ticks": In(32),
+            "follow_steps": In(16), "dir_invert": In(1),
+            "go": In(1), "stop": In(1), "clear": In(1),
+            "estop": In(1), "drive_fault": In(1),
+            "step": Out(1), "dir": Out(1), "enable": Out(1),
+            "moving": Out(1), "settled": Out(1), "state": Out(3),
+            "error": Out(signed(32)), "steps_issued": Out(32),
+            "fault": Out(1), "fault_cause": Out(4),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        F, W, cap = self.accel_frac, 32 + self.accel_frac, self.v_cap
+        S = MotionState
+        state = self.state
+
+        # --- configuration, two register stages (velocities clamped, ramp limits derived) ---
+        vmax1, vapp1, acc1 = Signal(32), Signal(32), Signal(32)
+        m.d.sync += [
+            vmax1.eq(Mux(self.v_max > cap, cap, self.v_max)),
+            vapp1.eq(Mux(self.v_approach > cap, cap, self.v_approach)),
+            acc1.eq(self.accel),
+        ]
+        vmax_w, vapp_w = Signal(signed(W + 1)), Signal(W + 1)
+        m.d.comb += [vmax_w.eq(vmax1 << F), vapp_w.eq(vapp1 << F)]
+        vmax2, vapp2, vapp_top, acc2 = Signal(W), Signal(W), Signal(32), Signal(32)
+        hi2 = Signal(signed(W + 2))      # ACCEL: inc >= hi2  <=>  inc + accel >= v_max
+        lo2 = Signal(W + 1)              # DECEL: inc <= lo2  <=>  inc - accel <= v_approach
+        m.d.sync += [
+            vmax2.eq(vmax_w), vapp2.eq(vapp_w), vapp_top.eq(vapp1), acc2.eq(acc1),
+            hi2.eq(vmax_w - acc1), lo2.eq(vapp_w + acc1),
+        ]
+
+        # --- error pipeline ---
+        err = self.error
+        within, up = Signal(), Signal()
+        pos_prev = Signal(signed(32))
+        moved = Signal()
+        m.d.sync += [
+            err.eq(self.target - self.position),
+            within.eq((err <= self.tolerance) & (err >= -self.tolerance)),
+            up.eq(~err[31]),
+            pos_prev.eq(self.position),
+        ]
+        m.d.comb += moved.eq(self.position != pos_prev)
+
+        # --- NCO and step decisions ---
+        main, moving = Signal(), Signal()
+        m.d.comb += [
+            main.eq((state == S.ACCEL) | (state == S.CRUISE) | (state == S.DECEL)),
+            moving.eq(main | (state == S.APPROACH) | (state == S.SETTLING)),
+            self.moving.eq(moving),
+        ]
+        inc, phase = Signal(W), Signal(32)
+        clamped = Signal()           # ACCEL reached v_max in the previous cycle: -> CRUISE
+        remaining, n_acc = Signal(32), Signal(32)
+        nco_sum = Signal(33)
+        m.d.comb += nco_sum.eq(phase + Mux(main, inc[F:], vapp_top))
+        carry = nco_sum[32]
+        fire_main, app_carry, want = Signal(), Signal(), Signal()
+        m.d.comb += [
+            fire_main.eq(main & carry & (remaining != 0)),
+            app_carry.eq((state == S.APPROACH) & ~within & carry),
+            want.eq(up ^ self.dir_invert),
+        ]
+
+        # --- faults ---
+        timer = Signal(32)
+        follow_cnt = Signal(16)
+        # The counter comparisons are registered (they act one cycle later) so that no wide
+        # comparator lies in front of the fault priority logic; the levels act at once.
+        timed_out_r, not_following_r = Signal(), Signal()
+        m.d.sync += [
+            timed_out_r.eq(moving & (self.timeout_ticks != 0) & (timer >= self.timeout_ticks)),
+            not_following_r.eq(moving & (self.follow_steps != 0)
+                               & (follow_cnt >= self.follow_steps)),
+        ]
+        level_causes, causes = Signal(4), Signal(4)
+        m.d.comb += [
+            level_causes.eq(Cat(0, 0, self.estop, self.drive_fault)),
+            causes.eq(level_causes | Cat(timed_out_r & moving, not_following_r & moving)),
+        ]
+        fire = Signal()
+        m.d.comb += fire.eq((fire_main | (app_carry & (want == self.dir)))
+                            & (causes == 0) & ~self.stop)
+
+        # --- step pulse generator ---
+        step_cnt = Signal(range(max(self.step_width, 2)))
+        with m.If((state == S.FAULT) | (causes != 0)):
+            m.d.sync += [self.step.eq(0), step_cnt.eq(0)]
+        with m.Elif(fire):
+            m.d.sync += [self.step.eq(1), step_cnt.eq(self.step_width - 1),
+                         self.steps_issued.eq(self.steps_issued + 1)]
+        with m.Elif(step_cnt != 0):
+            m.d.sync += step_cnt.eq(step_cnt - 1)
+        with m.Else():
+            m.d.sync += self.step.eq(0)
+
+        # --- state machine ---
+        settle_rem = Signal(32)
+        with m.If(state == S.FAULT):
+            with m.If(self.clear):
+                m.d.sync += [self.fault_cause.eq(level_causes), self.fault.eq(level_causes != 0)]
+                with m.If(level_causes == 0):
+                    m.d.sync += state.eq(S.IDLE)
+            with m.Else():
+                m.d.sync += self.fault_cause.eq(self.fault_cause | level_causes)
+        with m.Elif(causes != 0):
+            m.d.sync += [state.eq(S.FAULT), self.fault.eq(1), self.enable.eq(0),
+                         self.settled.eq(0), self.fault_cause.eq(self.fault_cause | causes)]
+        with m.Elif(self.stop):
+            with m.If(state != S.IDLE):
+                m.d.sync += [state.eq(S.IDLE), self.enable.eq(0)]
+        with m.Elif(self.go & ((state == S.IDLE) | (state == S.DONE))):
+            m.d.sync += [
+                state.eq(S.ACCEL), self.enable.eq(1), self.settled.eq(0),
+                remaining.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps)),
+                inc.eq(vapp2), phase.eq(0), n_acc.eq(0), self.steps_issued.eq(0), clamped.eq(0),
+                timer.eq(1), follow_cnt.eq(0),
+            ]
+            with m.If(self.move_steps != 0):
+                m.d.sync += self.dir.eq((self.move_steps > 0) ^ self.dir_invert)
+        with m.Else():
+            with m.If(moving):
+                m.d.sync += timer.eq(Mux(self.timeout_ticks == 0, 1, timer + 1))
+                # ``fire`` (late: after the NCO carry) only selects, never enters an adder
+                with m.If(moved | (self.follow_steps == 0)):
+                    m.d.sync += follow_cnt.eq(fire)
+                with m.Elif(fire):
+                    m.d.sync += follow_cnt.eq(follow_cnt + 1)
+            with m.Switch(state):
+                with m.Case(S.ACCEL, S.CRUISE, S.DECEL):
+                    m.d.sync += phase.eq(nco_sum[:32])
+                    with m.If(fire_main):
+                        m.d.sync += remaining.eq(remaining - 1)
+                        with m.If(state == S.ACCEL):
+                            m.d.sync += n_acc.eq(n_acc + 1)
+                    with m.If(state == S.ACCEL):
+                        m.d.sync += [inc.eq(Mux(inc >= hi2, vmax2, inc + acc2)),
+                                     clamped.eq(inc >= hi2)]
+                    with m.If(state == S.DECEL):
+                        m.d.sync += inc.eq(Mux(inc <= lo2, vapp2, inc - acc2))
+                    with m.If(remaining == 0):
+                        m.d.sync += [state.eq(S.APPROACH), phase.eq(0)]
+                    with m.Elif((state != S.DECEL) & (remaining <= n_acc)):
+                        m.d.sync += state.eq(S.DECEL)
+                    with m.Elif((state == S.ACCEL) & clamped):
+                        m.d.sync += state.eq(S.CRUISE)
+                with m.Case(S.APPROACH):
+                    with m.If(within):
+                        m.d.sync += [state.eq(S.SETTLING), settle_rem.eq(self.settle_ticks),
+                                     phase.eq(0)]
+                    with m.Else():
+                        m.d.sync += phase.eq(nco_sum[:32])
+                        with m.If(app_carry & (want != self.dir)):
+                            m.d.sync += [self.dir.eq(want), phase.eq(0)]
+                with m.Case(S.SETTLING):
+                    with m.If(~within):
+                        m.d.sync += state.eq(S.APPROACH)
+                    with m.Elif(settle_rem <= 1):
+                        m.d.sync += [state.eq(S.DONE), self.settled.eq(1)]
+                    with m.Else():
+                        m.d.sync += settle_rem.eq(settle_rem - 1)
+        return m
