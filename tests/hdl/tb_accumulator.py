@@ -1,0 +1,384 @@
+"""Cocotb bench of the moving-average accumulator (:class:`hdl.accumulator.MovingAverageAccumulator`).
+
+A driver plays dwells: a ``start`` strobe with the dwell's N, M, k_fixed and bias_cpr, then the
+records as one-cycle ``sample_valid`` strobes with random gaps, moving simulation time with
+``Timer`` jumps only (two awaits per record). The scoreboard reads every output once the
+pipeline has drained (``LATENCY`` cycles after the last strobe) and compares it, bit for bit,
+with :func:`sim.accumulator_model.accumulate`; the directed tests also check closed-form values
+and hand-written flag vectors.
+
+Cycle convention (:mod:`tb_common`): the bench writes inputs in the middle of a cycle; the edge
+that ends the cycle samples them; outputs are read in the middle of a cycle.
+"""
+
+import random
+
+import cocotb
+from cocotb.triggers import Timer
+
+from hdl.accumulator import LATENCY, ACC_FLAG_NAMES, RECORD_FLAG_NAMES, WIDTHS, N_MAX, K_WIDTH
+from hdl.record import record_to_int, RECORD_DTYPE
+from sim.accumulator_model import accumulate
+from tb_common import ClockedTB, PERIOD_NS
+from accumulator_params import (ACC_SEED, ACC_RANDOM_DWELLS, ACC_MID_CHECK_FRACTION,
+                                ACC_BAD_PARAMS_FRACTION, ACC_GAP1_P, ACC_GAP2_P)
+
+#: Output ports and their shapes (signedness for reading them back).
+OUTPUTS = {"sum_a": WIDTHS["c"], "sum_d": WIDTHS["d"], "start_a": WIDTHS["wa"],
+           "end_a": WIDTHS["wa"], "start_d": WIDTHS["wd"], "end_d": WIDTHS["wd"]}
+K_MIN, K_MAX = -(1 << (K_WIDTH - 1)), (1 << (K_WIDTH - 1)) - 1
+#: Leaf fields the accumulator ignores: randomised to show that.
+OTHER_FIELDS = [name for name in RECORD_DTYPE.names
+                if name not in ("t_mark", "rlg_mark", "bias_delta") + RECORD_FLAG_NAMES]
+
+
+def _field_width(name):
+    return RECORD_DTYPE[name].itemsize * 8
+
+
+class AccTB(ClockedTB):
+    """Drives the accumulator and reads it back."""
+
+    def __init__(self, dut):
+        super().__init__(dut)
+        self.scramble = random.Random(ACC_SEED - 1)
+        for name in ("start", "n", "m", "k_fixed", "bias_cpr", "sample_valid", "record"):
+            getattr(dut, name).value = 0
+
+    async def wait(self, cycles):
+        if cycles > 0:
+            await Timer(cycles * PERIOD_NS, unit="ns")
+
+    async def start_dwell(self, n, m, k_fixed, bias_cpr, *, record=None):
+        """One-cycle ``start`` with the dwell's parameters, which are then scrambled; with
+        ``record``, a record strobed in the same cycle (which the accumulator must drop)."""
+        d = self.dut
+        d.n.value, d.m.value = n, m
+        d.k_fixed.value = k_fixed & ((1 << K_WIDTH) - 1)
+        d.bias_cpr.value = bias_cpr
+        d.start.value = 1
+        if record is not None:
+            d.record.value = record_to_int(record)
+            d.sample_valid.value = 1
+        await self.wait(1)
+        d.start.value = 0
+        d.sample_valid.value = 0
+        # the parameters are sampled at start: change them at once to show it
+        r = self.scramble
+        d.n.value, d.m.value = r.getrandbits(9), r.getrandbits(9)
+        d.k_fixed.value, d.bias_cpr.value = r.getrandbits(K_WIDTH), r.getrandbits(24)
+
+    async def feed(self, records, gaps):
+        """Strobe ``records``; ``gaps[i]`` cycles from strobe ``i`` to the next (the last gap
+        is the wait after the last strobe). Returns in the middle of a cycle."""
+        d = self.dut
+        for rec, gap in zip(records, gaps):
+            d.record.value = record_to_int(rec)
+            d.sample_valid.value = 1
+            await self.wait(1)
+            if gap > 1:
+                d.sample_valid.value = 0
+                await self.wait(gap - 1)
+        d.sample_valid.value = 0
+
+    def read(self):
+        d = self.dut
+        out = {"busy": bool(int(d.busy.value)), "done": bool(int(d.done.value)),
+               "count": int(d.count.value), "flags": int(d.flags.value)}
+        for name, shape in OUTPUTS.items():
+            v = int(getattr(d, name).value)
+            if shape.signed and v >> (shape.width - 1):
+                v -= 1 << shape.width
+            out[name] = v
+        return out
+
+    async def play(self, dwell, *, settle=LATENCY):
+        """Start ``dwell``, feed its records, wait ``settle`` cycles after the last strobe."""
+        await self.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
+        await self.wait(dwell["lead"] - 1)
+        gaps = dwell["gaps"][:-1] + [1]
+        await self.feed(dwell["records"], gaps)
+        await self.wait(settle - 1)
+
+
+def expected(dwell, records=None):
+    return accumulate(dwell["records"] if records is None else records, n=dwell["n"], m=dwell["m"],
+                      k_fixed=dwell["k_fixed"], bias_cpr=dwell["bias_cpr"])
+
+
+def check(exp, act, what):
+    diff = {k: (exp[k], act[k]) for k in exp if exp[k] != act[k]}
+    assert not diff, f"{what}: (model, RTL) differ in {diff}"
+
+
+# --- stimulus -------------------------------------------------------------------------------
+
+def random_record(rng, t, rlg, bias_delta, flag_p):
+    rec = {name: rng.getrandbits(_field_width(name)) for name in OTHER_FIELDS}
+    rec.update({"t_mark": t % 2**64, "rlg_mark": (rlg + 2**31) % 2**32 - 2**31,
+                "bias_delta": bias_delta})
+    rec.update({name: int(rng.random() < flag_p) for name in RECORD_FLAG_NAMES})
+    return rec
+
+
+def random_gap(rng):
+    u = rng.random()
+    if u < ACC_GAP1_P:
+        return 1
+    if u < ACC_GAP1_P + ACC_GAP2_P:
+        return 2
+    return 3 + min(int(rng.expovariate(0.2)), 60)
+
+
+def random_n(rng):
+    u = rng.random()
+    if u < 0.25:
+        return rng.randint(1, 8)
+    if u < 0.5:
+        return rng.randint(9, 64)
+    if u < 0.85:
+        return rng.randint(65, 300)
+    return rng.randint(301, N_MAX)
+
+
+def random_dwell(rng, *, n=None, m=None, extra=None):
+    """A dwell: parameters, N + 1 records (plus ``extra``, random 0..3, beyond N) and the strobe
+    gaps."""
+    n = random_n(rng) if n is None else n
+    if m is None:
+        m = rng.choice([1, n, rng.randint(1, n), rng.randint(1, n)])
+    k = rng.choice([K_MIN, K_MAX, rng.randint(K_MIN, K_MAX),
+                    rng.choice([1, -1]) * rng.randint(0, 2_200_000 << 16)])
+    cpr = rng.choice([16384, 40, (1 << 24) - 1, rng.randint(1, (1 << 24) - 1)])
+    flag_p = rng.choice([0.0, 0.0, 0.002, 0.05])
+    bad_p = rng.choice([0.0, 0.0, 0.01])
+    t = rng.choice([2**64 - rng.randint(0, 2**36), rng.getrandbits(64)])
+    rlg = rng.choice([2**31 - rng.randint(0, 2**22), -2**31 + rng.randint(0, 2**22),
+                      rng.getrandbits(32)])
+    dt_mode = rng.choice(["steady", "random", "huge"])
+    dt0 = rng.randint(1, 2**28)
+    records = []
+    extra = rng.choice([0, 0, 1, 3]) if extra is None else extra
+    for i in range(n + 1 + extra):
+        u = rng.random()
+        bd = (rng.getrandbits(32) - 2**31 if u < bad_p else
+              rng.choice([cpr, -cpr, 0]) + (rng.choice([1, -1]) if u < 2 * bad_p else 0))
+        records.append(random_record(rng, t, rlg, bd, flag_p))
+        t += {"steady": dt0 + rng.randint(-100, 100), "random": rng.randint(0, 2**34),
+              "huge": rng.getrandbits(64)}[dt_mode]
+        rlg += rng.choice([rng.randint(-2**31, 2**31 - 1),
+                           rng.choice([1, -1]) * 2_160_000 + rng.randint(-500, 500)])
+    return {"n": n, "m": m, "k_fixed": k, "bias_cpr": cpr, "records": records,
+            "lead": rng.choice([1, 1, 2, 5]), "gaps": [random_gap(rng) for _ in records]}
+
+
+def extreme_dwell(n, m, sign):
+    """Every A_i = 2**48 - 2**16 (sign +1) or -2**48 (sign -1), every d_i = 2**64 - 1."""
+    step = 2**31 - 1 if sign > 0 else -2**31
+    blank = {name: 0 for name in RECORD_FLAG_NAMES}
+    records = [{"t_mark": (-i) % 2**64, "rlg_mark": (i * step + 2**31) % 2**32 - 2**31,
+                "bias_delta": sign * 40 if i else 0, **blank} for i in range(n + 1)]
+    return {"n": n, "m": m, "k_fixed": K_MIN, "bias_cpr": 40, "records": records, "lead": 1,
+            "gaps": [2] * len(records)}
+
+
+def clean_dwell(rng, n, m, *, cpr=16384):
+    dwell = random_dwell(rng, n=n, m=m, extra=1)
+    dwell["bias_cpr"] = cpr
+    for i, rec in enumerate(dwell["records"]):
+        rec.update({name: 0 for name in RECORD_FLAG_NAMES})
+        rec["bias_delta"] = rng.choice([cpr, -cpr, 0])
+    return dwell
+
+
+# --- tests ----------------------------------------------------------------------------------
+
+@cocotb.test()
+async def random_dwells(dut):
+    """1000 random dwells back to back (N 1..511, M 1..N, rlg near the 32-bit wrap, random and
+    huge durations, k_fixed both signs and extremes, random flags and bad bias_delta, records
+    beyond N, gaps of 1, 2 and more cycles): every output equal to the model after each dwell,
+    and for some dwells part-way too."""
+    rng = random.Random(ACC_SEED)
+    tb = AccTB(dut)
+    await tb.start()
+    forced = [(1, 1), (N_MAX, 1), (N_MAX, N_MAX), (2, 2), (256, 128)]
+    seen = {"m1": 0, "mn": 0, "n1": 0, "flags": 0, "bias": 0, "records": 0, "gap2": 0}
+    for i in range(ACC_RANDOM_DWELLS):
+        nm = forced[i] if i < len(forced) else (None, None)
+        dwell = random_dwell(rng, n=nm[0], m=nm[1])
+        if i >= len(forced) and rng.random() < ACC_BAD_PARAMS_FRACTION:
+            dwell["n"], dwell["m"] = rng.choice([(0, rng.randint(0, 3)), (dwell["n"], 0),
+                                                 (dwell["n"], min(dwell["n"] + 1, N_MAX)), (0, 0)])
+            if dwell["m"] <= dwell["n"] and dwell["m"]:
+                dwell["n"] = 0
+        recs = dwell["records"]
+        if rng.random() < ACC_MID_CHECK_FRACTION and len(recs) > 1:
+            j = rng.randint(1, len(recs) - 1)
+            first = dict(dwell, records=recs[:j])
+            await tb.play(first)
+            act = tb.read()
+            check(expected(dwell, recs[:j]), act, f"dwell {i} after {j} records")
+            await tb.feed(recs[j:], dwell["gaps"][j:-1] + [1])
+            await tb.wait(LATENCY - 1)
+        else:
+            await tb.play(dwell)
+        exp = expected(dwell)
+        check(exp, tb.read(), f"dwell {i} (N {dwell['n']}, M {dwell['m']})")
+        seen["m1"] += dwell["m"] == 1
+        seen["mn"] += dwell["m"] == dwell["n"]
+        seen["n1"] += dwell["n"] == 1
+        seen["flags"] += exp["flags"] != 0
+        seen["bias"] += (exp["flags"] >> ACC_FLAG_NAMES.index("bias_delta")) & 1
+        seen["records"] += len(recs)
+        seen["gap2"] += dwell["gaps"].count(2)
+    # the stimulus reached what it is meant to exercise
+    assert min(seen["m1"], seen["mn"], seen["n1"], seen["bias"]) >= 10, seen
+    assert ACC_RANDOM_DWELLS * 0.2 < seen["flags"] < ACC_RANDOM_DWELLS * 0.9, seen
+    dut._log.info("%d dwells, all equal: %s", ACC_RANDOM_DWELLS, seen)
+
+
+@cocotb.test()
+async def extreme_values(dut):
+    """Largest |A| (both signs) and d = 2**64 - 1 in every sample, N = 511 and small N: the sums
+    equal the closed forms n*A, A*M(M-1)/2, A*sum(L..N), ... (and the model)."""
+    tb = AccTB(dut)
+    await tb.start()
+    for n, m in [(N_MAX, N_MAX), (N_MAX, 1), (N_MAX, 256), (1, 1), (2, 1), (2, 2), (300, 299)]:
+        for sign in (1, -1):
+            dwell = extreme_dwell(n, m, sign)
+            await tb.play(dwell)
+            act = tb.read()
+            a = 2**48 - 2**16 if sign > 0 else -2**48
+            dmax = 2**64 - 1
+            big_l = n - m + 1
+            tri_end = (big_l + n) * m // 2
+            tri_start = m * (m - 1) // 2
+            assert act == {"busy": False, "done": True, "count": n, "flags": 0,
+                           "sum_a": n * a, "sum_d": n * dmax, "start_a": tri_start * a,
+                           "end_a": tri_end * a, "start_d": tri_start * dmax,
+                           "end_d": tri_end * dmax}, (n, m, sign, act)
+            check(expected(dwell), act, f"extreme N {n} M {m} sign {sign}")
+
+
+@cocotb.test()
+async def restart_mid_dwell(dut):
+    """A start 0..LATENCY+1 cycles after a strobe (0: in the same cycle as one, which is
+    dropped), or on two cycles in a row, throws the old dwell away, samples in flight included:
+    the new dwell equals the model of its own records."""
+    rng = random.Random(ACC_SEED + 1)
+    tb = AccTB(dut)
+    await tb.start()
+    for offset in list(range(0, LATENCY + 2)) + ["double"]:
+        old = random_dwell(rng, n=40, m=10)
+        new = random_dwell(rng, n=rng.randint(3, 30), m=None)
+        await tb.start_dwell(old["n"], old["m"], old["k_fixed"], old["bias_cpr"])
+        if offset == 0:
+            await tb.feed(old["records"][:12], [2] * 12)
+            await tb.start_dwell(new["n"], new["m"], new["k_fixed"], new["bias_cpr"],
+                                 record=old["records"][12])
+        elif offset == "double":
+            await tb.feed(old["records"][:12], [2] * 11 + [1])
+            await tb.start_dwell(old["n"], 1, K_MAX, 3)
+            await tb.start_dwell(new["n"], new["m"], new["k_fixed"], new["bias_cpr"])
+        else:
+            await tb.feed(old["records"][:12], [2] * 11 + [offset])
+            await tb.start_dwell(new["n"], new["m"], new["k_fixed"], new["bias_cpr"])
+        # right after the start: an empty, busy dwell
+        assert tb.read() == {"busy": True, "done": False, "count": 0, "flags": 0, **{
+            name: 0 for name in OUTPUTS}}, (offset, tb.read())
+        await tb.wait(LATENCY + 1)
+        assert tb.read()["count"] == 0, offset     # nothing from the old dwell arrives late
+        await tb.feed(new["records"], new["gaps"][:-1] + [1])
+        await tb.wait(LATENCY - 1)
+        check(expected(new), tb.read(), f"restart at offset {offset}")
+
+
+@cocotb.test()
+async def beyond_n_ignored(dut):
+    """After N samples, more records (wild values, every flag, bad bias_delta, one per cycle)
+    change nothing: done stays high and busy low, sums and count are those of the N samples."""
+    rng = random.Random(ACC_SEED + 2)
+    tb = AccTB(dut)
+    await tb.start()
+    for n, m in [(7, 3), (1, 1), (N_MAX, 17)]:
+        dwell = clean_dwell(rng, n, m)
+        dwell["records"] = dwell["records"][:n + 1]
+        await tb.play(dwell)
+        exp = expected(dwell)
+        assert exp["done"] and exp["count"] == n and exp["flags"] == 0
+        check(exp, tb.read(), "after N samples")
+        wild = [random_record(rng, rng.getrandbits(64), rng.getrandbits(32), rng.getrandbits(31),
+                              1.0) for _ in range(40)]
+        await tb.feed(wild, [rng.choice([1, 2]) for _ in wild[:-1]] + [1])
+        for _ in range(3):
+            await tb.wait(rng.randint(1, 500))
+            check(exp, tb.read(), "records beyond N")
+
+
+@cocotb.test()
+async def flags_reported(dut):
+    """Each record flag on sample 1, a middle sample or sample N sets exactly its own bit; on
+    mark 0 or after mark N nothing, except plat_moving on mark 0 (it opens sample 1). A
+    bias_delta other than 0 or +/-bias_cpr sets ``bias_delta``; N or M out of range sets
+    ``params`` alone, done at once, with nothing summed."""
+    rng = random.Random(ACC_SEED + 3)
+    tb = AccTB(dut)
+    await tb.start()
+    n, m = 6, 2
+    bit = {name: 1 << i for i, name in enumerate(ACC_FLAG_NAMES)}
+    for name in RECORD_FLAG_NAMES:
+        for pos in (0, 1, 3, n, n + 1):
+            dwell = clean_dwell(rng, n, m)
+            dwell["records"][pos][name] = 1
+            await tb.play(dwell)
+            act = tb.read()
+            want = bit[name] if 1 <= pos <= n or (pos == 0 and name == "plat_moving") else 0
+            assert act["flags"] == want, (name, pos, act["flags"])
+            check(expected(dwell), act, f"flag {name} at mark {pos}")
+    cpr = 12345
+    for bd, bad in [(cpr, 0), (-cpr, 0), (0, 0), (cpr + 1, 1), (cpr - 1, 1), (-cpr - 1, 1),
+                    (-cpr + 1, 1), (1, 1), (-1, 1), (2 * cpr, 1), (-2**31, 1), (2**31 - 1, 1),
+                    (cpr + 2**24, 1), (cpr - 2**31, 1), (-cpr - 2**24, 1)]:
+        dwell = clean_dwell(rng, n, m, cpr=cpr)
+        dwell["records"][rng.randint(1, n)]["bias_delta"] = (bd + 2**31) % 2**32 - 2**31
+        dwell["records"][0]["bias_delta"] = 7          # mark 0's bias_delta is no sample's
+        await tb.play(dwell)
+        act = tb.read()
+        assert act["flags"] == bad * bit["bias_delta"], (bd, act["flags"])
+        check(expected(dwell), act, f"bias_delta {bd}")
+    for bn, bm in [(0, 0), (0, 1), (5, 0), (5, 6), (1, 2), (N_MAX - 1, N_MAX), (0, N_MAX)]:
+        dwell = random_dwell(rng, n=3, m=1)
+        await tb.start_dwell(bn, bm, 12345, 40)
+        assert tb.read() == {"busy": False, "done": True, "count": 0, "flags": bit["params"],
+                             **{k: 0 for k in OUTPUTS}}, (bn, bm)
+        await tb.feed(dwell["records"], dwell["gaps"][:-1] + [1])
+        await tb.wait(LATENCY)
+        dwell.update(n=bn, m=bm, k_fixed=12345, bias_cpr=40)
+        assert tb.read() == expected(dwell) and tb.read()["count"] == 0, (bn, bm)
+
+
+@cocotb.test()
+async def busy_done_timing(dut):
+    """After reset neither busy nor done; busy from the cycle after start; done (and the last
+    sample) exactly LATENCY cycles after the last strobe, then sticky until the next start."""
+    rng = random.Random(ACC_SEED + 4)
+    tb = AccTB(dut)
+    await tb.start()
+    assert tb.read() == {"busy": False, "done": False, "count": 0, "flags": 0,
+                         **{k: 0 for k in OUTPUTS}}
+    for n in (1, 5, 40):
+        dwell = clean_dwell(rng, n, rng.randint(1, n))
+        dwell["records"] = dwell["records"][:n + 1]
+        await tb.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
+        assert tb.read()["busy"] and not tb.read()["done"]
+        await tb.feed(dwell["records"][:-1], [2] * (n - 1) + [LATENCY])
+        await tb.feed(dwell["records"][-1:], [1])      # last strobe in cycle t; now t + 1
+        for after in range(1, LATENCY):
+            state = tb.read()
+            assert state["busy"] and not state["done"] and state["count"] == n - 1, \
+                (n, after, state)
+            await tb.wait(1)
+        check(expected(dwell), tb.read(), f"done at t + LATENCY, N {n}")
+        await tb.wait(rng.randint(100, 2000))
+        check(expected(dwell), tb.read(), "done is sticky")
