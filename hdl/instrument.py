@@ -1,0 +1,219 @@
+"""The complete acquisition board behind its pins: acquisition core, bias sequencer, platform
+motion, moving-average accumulator, register file and the framed protocol over the UART.
+
+Board tops (:mod:`hdl.top`) wrap this with a PLL and I/O buffers; the full-top bench drives the
+same pins under Verilator.
+"""
+
+from dataclasses import dataclass, field
+
+from amaranth import Module, Signal, Cat, Const
+from amaranth.lib import wiring, cdc
+from amaranth.lib.wiring import In, Out
+
+from .accumulator import MovingAverageAccumulator
+from .core import AcquisitionCore, PIN_NAMES
+from .link import Link
+from .motion import PlatformMotion
+from .params import CoreParams
+from .protocol import PROTOCOL_VERSION
+from .regfile import RegisterFile
+from .registers import REGISTERS, Command, FaultBit
+from .sequencer import BiasSequencer
+from .uart import UARTReceiver, UARTTransmitter
+
+__all__ = ["InstrumentParams", "Instrument", "INPUT_PINS", "OUTPUT_PINS"]
+
+#: Logical inputs besides the encoders: high = stop / fault.
+INPUT_PINS = ("estop", "plat_fault", "bias_fault")
+#: Motor outputs.
+OUTPUT_PINS = ("plat_step", "plat_dir", "plat_en", "bias_dir", "bias_en")
+
+
+@dataclass(frozen=True)
+class InstrumentParams:
+    """Elaboration-time parameters of the board."""
+    #: System clock, Hz (read back in CLOCK_HZ).
+    clock_hz: int = 100_000_000
+    #: UART bit rate, bit/s.
+    baud: int = 3_000_000
+    #: Acquisition core parameters.
+    core: CoreParams = field(default_factory=CoreParams)
+    #: Width of a platform step pulse, ticks.
+    step_width: int = 100
+    #: BOARD_FLAGS value.
+    board_flags: int = 0
+    #: BUILD_HASH value (64 bits; see hdl.build).
+    build_hash: int = 0
+
+    @property
+    def uart_divisor(self):
+        return max(4, round(self.clock_hz / self.baud))
+
+
+class Instrument(wiring.Component):
+    """The acquisition board's logic, pins as ports (logical levels: 1 = active).
+
+    Ports
+    -----
+    rlg_a … plat_z : In(1)
+        Encoder and RLG inputs (asynchronous), see :class:`hdl.core.AcquisitionCore`.
+    estop, plat_fault, bias_fault : In(1)
+        E-stop and drive-fault inputs (asynchronous), high = stop / fault.
+    uart_rx : In(1), uart_tx : Out(1)
+        The host link, 8N1.
+    plat_step, plat_dir, plat_en, bias_dir, bias_en : Out(1)
+        Motor outputs.
+    leds : Out(8)
+        Status: e-stop, platform fault, bias fault, bias index seen, platform homed, decoder
+        error, record lost, bias running.
+    """
+
+    def __init__(self, *, params=InstrumentParams()):
+        self.params = params
+        super().__init__({
+            **{name: In(1) for name in PIN_NAMES + INPUT_PINS},
+            "uart_rx": In(1), "uart_tx": Out(1, init=1),
+            **{name: Out(1) for name in OUTPUT_PINS},
+            "leds": Out(8),
+        })
+
+    def elaborate(self, platform):
+        p = self.params
+        m = Module()
+
+        m.submodules.core = core = AcquisitionCore(params=p.core)
+        m.submodules.seq = seq = BiasSequencer()
+        m.submodules.motion = motion = PlatformMotion(step_width=p.step_width)
+        m.submodules.acc = acc = MovingAverageAccumulator()
+        m.submodules.regs = regs = RegisterFile()
+        m.submodules.link = link = Link()
+        m.submodules.uart_rx = urx = UARTReceiver(divisor=p.uart_divisor)
+        m.submodules.uart_tx = utx = UARTTransmitter(divisor=p.uart_divisor)
+
+        # --- pins ---
+        for name in PIN_NAMES:
+            m.d.comb += getattr(core, name).eq(getattr(self, name))
+        inputs = {}
+        for name in INPUT_PINS:
+            inputs[name] = Signal(name=f"{name}_sync")
+            m.submodules[f"sync_{name}"] = cdc.FFSynchronizer(getattr(self, name), inputs[name])
+        m.d.comb += [
+            urx.rx.eq(self.uart_rx), self.uart_tx.eq(utx.tx),
+            self.plat_step.eq(motion.step), self.plat_dir.eq(motion.dir),
+            self.plat_en.eq(motion.enable),
+            self.bias_dir.eq(seq.motor_dir), self.bias_en.eq(seq.motor_en),
+        ]
+
+        # --- link ---
+        wiring.connect(m, urx.data, link.rx)
+        wiring.connect(m, link.tx, utx.data)
+        wiring.connect(m, core.records, link.records)
+        m.d.comb += [
+            regs.addr.eq(link.addr), regs.r_en.eq(link.r_en), link.r_data.eq(regs.r_data),
+            regs.w_en.eq(link.w_en), regs.w_data.eq(link.w_data),
+            link.stream_enable.eq(regs.stream_ctrl[0]),
+        ]
+
+        # --- commands and configuration ---
+        cmd = regs.command
+        m.d.comb += [
+            core.bias_cpr.eq(regs.bias_cpr), core.mark_pos.eq(regs.mark_pos),
+            core.plat_moving.eq(motion.moving), core.seq_state.eq(seq.state),
+            core.clear_errors.eq(cmd[Command.CLEAR_ERRORS.bit_length() - 1]),
+
+            seq.mark.eq(core.mark), seq.mark_dir.eq(core.mark_record.flags.dir),
+            seq.start.eq(cmd[Command.BIAS_START.bit_length() - 1]),
+            seq.stop.eq(cmd[Command.BIAS_STOP.bit_length() - 1]),
+            seq.clear.eq(cmd[Command.CLEAR_FAULTS.bit_length() - 1]),
+            seq.turns.eq(regs.bias_turns), seq.mark_timeout.eq(regs.bias_mark_timeout),
+            seq.estop.eq(inputs["estop"]), seq.drive_fault.eq(inputs["bias_fault"]),
+
+            motion.position.eq(core.plat_count),
+            motion.target.eq(regs.plat_target), motion.move_steps.eq(regs.plat_move_steps),
+            motion.v_max.eq(regs.plat_v_max), motion.v_approach.eq(regs.plat_v_approach),
+            motion.accel.eq(regs.plat_accel), motion.tolerance.eq(regs.plat_tolerance),
+            motion.settle_ticks.eq(regs.plat_settle), motion.timeout_ticks.eq(regs.plat_timeout),
+            motion.follow_steps.eq(regs.plat_follow_steps), motion.dir_invert.eq(regs.plat_config[0]),
+            motion.go.eq(cmd[Command.PLAT_GO.bit_length() - 1]),
+            motion.stop.eq(cmd[Command.PLAT_STOP.bit_length() - 1]),
+            motion.clear.eq(cmd[Command.CLEAR_FAULTS.bit_length() - 1]),
+            motion.estop.eq(inputs["estop"]), motion.drive_fault.eq(inputs["plat_fault"]),
+
+            acc.sample_valid.eq(core.mark), acc.record.eq(core.mark_record),
+            acc.start.eq(cmd[Command.ACC_START.bit_length() - 1]),
+            acc.n.eq(regs.acc_n), acc.m.eq(regs.acc_m), acc.k_fixed.eq(regs.acc_k),
+            acc.bias_cpr.eq(regs.bias_cpr),
+        ]
+
+        # sequence number of the accumulator dwell's first mark
+        acc_armed = Signal()
+        acc_first_seq = Signal(32)
+        with m.If(acc.start):
+            m.d.sync += acc_armed.eq(1)
+        with m.Elif(acc_armed & core.mark):
+            m.d.sync += [acc_armed.eq(0), acc_first_seq.eq(core.mark_record.seq)]
+
+        # --- faults: FAULT_STATUS, and a FAULT frame whenever a fault appears ---
+        lost_last = Signal.like(core.lost_total)
+        record_lost = Signal()
+        fault_status = Signal(32)
+        m.d.comb += [
+            record_lost.eq(core.lost_total != lost_last),
+            fault_status.eq(Cat(seq.fault, motion.fault, inputs["estop"], inputs["plat_fault"],
+                                inputs["bias_fault"], record_lost)),
+        ]
+        fault_prev = Signal(6)
+        m.d.sync += fault_prev.eq(fault_status[:6])
+        event = Signal()
+        m.d.comb += [
+            event.eq((fault_status[:6] & ~fault_prev).any()),
+            link.fault_event.eq(event), link.fault_status.eq(fault_status),
+        ]
+        with m.If(event):
+            m.d.sync += lost_last.eq(core.lost_total)
+
+        # --- status registers ---
+        status = {
+            "MAGIC": REGISTERS["MAGIC"].reset,
+            "PROTOCOL_VERSION": PROTOCOL_VERSION,
+            "GATEWARE_VERSION": REGISTERS["GATEWARE_VERSION"].reset,
+            "BUILD_HASH": p.build_hash & ((1 << 64) - 1),
+            "CLOCK_HZ": p.clock_hz,
+            "BOARD_FLAGS": p.board_flags,
+            "TIMEBASE": core.timebase,
+            "RLG_COUNT": core.rlg_count, "BIAS_COUNT": core.bias_count, "PLAT_COUNT": core.plat_count,
+            "DECODER_ERRORS": Cat(core.rlg_errors, core.bias_errors),
+            "PLAT_ERRORS": core.plat_errors,
+            "CORE_STATUS": Cat(core.error_flags, core.index_seen, core.plat_homed, Const(0, 3),
+                               core.fifo_level),
+            "BIAS_PHASE": core.phase, "SEQ": core.seq, "LOST_TOTAL": core.lost_total,
+            "BIAS_STATUS": Cat(seq.state, Const(0, 5), seq.turn, seq.fault, seq.fault_cause,
+                               seq.motor_en, seq.motor_dir),
+            "BIAS_REVERSALS": seq.reversals,
+            "PLAT_STATUS": Cat(motion.state, Const(0, 4 - len(motion.state)), motion.moving,
+                               motion.settled, motion.fault, Const(0, 1), motion.fault_cause,
+                               motion.enable, motion.dir),
+            "PLAT_ERROR": motion.error, "PLAT_STEPS": motion.steps_issued,
+            "ACC_STATUS": Cat(acc.busy, acc.done, acc.count, Const(0, 16 - 2 - len(acc.count)),
+                              acc.flags.as_value()),
+            "ACC_FIRST_SEQ": acc_first_seq,
+            "ACC_SUM_A": acc.sum_a, "ACC_SUM_D": acc.sum_d,
+            "ACC_START_A": acc.start_a, "ACC_END_A": acc.end_a,
+            "ACC_START_D": acc.start_d, "ACC_END_D": acc.end_d,
+            "FAULT_STATUS": fault_status,
+            "LINK_FRAMES_OK": link.frames_ok, "LINK_CRC_ERRORS": link.crc_errors,
+            "LINK_FRAMING_ERRORS": link.framing_errors,
+            "LINK_UART_ERRORS": Cat(urx.frame_errors, urx.overruns),
+            "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops,
+        }
+        for reg in REGISTERS:
+            if reg.name in status:
+                m.d.comb += getattr(regs, reg.name.lower()).eq(status[reg.name])
+            elif reg.access.value == "ro":
+                raise AssertionError(f"status register {reg.name} is not connected")
+
+        m.d.comb += self.leds.eq(Cat(inputs["estop"], motion.fault, seq.fault, core.index_seen,
+                                     core.plat_homed, core.error_flags.any(), core.lost_total != 0,
+                                     seq.motor_en))
+        return m
