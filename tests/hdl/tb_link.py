@@ -66,9 +66,11 @@ class LinkTB(ClockedTB):
         before = len(self.tx.items)
         expected = self.model.feed(data)
         await self.send(data, gap)
-        for _ in range(idle + 3 * len(expected)):
+        # wait for the whole expected response (bounded), and at least `idle` cycles for any
+        # unexpected byte to show (it would also spoil the next transaction's comparison)
+        for cycle in range(idle + 300 + 4 * len(expected)):
             await FallingEdge(self.dut.clk)
-            if len(self.tx.items) - before >= len(expected) and _ > 40:
+            if len(self.tx.items) - before >= len(expected) and cycle >= idle:
                 break
         got = bytes(self.tx.items[before:])
         assert got == expected, f"sent {data.hex()}\nRTL   {got.hex()}\nmodel {expected.hex()}"
