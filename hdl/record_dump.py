@@ -20,8 +20,8 @@ class RecordDump(wiring.Component):
     Byte 0 is bits 0..7 of the record layout, byte 1 bits 8..15, and so on: the same byte order
     :func:`hdl.record.encode_record` produces. A record is consumed from ``records`` together
     with its last byte; its payload is read in place (a stream holds its payload while
-    ``valid`` and not ``ready``), so there is no record-wide buffer, only a 48:1 byte mux.
-    Throughput is one byte per cycle when ``bytes`` is always ready.
+    ``valid`` and not ``ready``), so there is no record-wide buffer, only a 48:1 byte mux and
+    a one-byte output register. Throughput is one byte per cycle when ``bytes`` is always ready.
 
     Ports
     -----
@@ -36,14 +36,22 @@ class RecordDump(wiring.Component):
     def elaborate(self, platform):
         m = Module()
 
-        index = Signal(range(RECORD_BYTES))  # byte of the current record being offered
+        index = Signal(range(RECORD_BYTES))  # next byte of the current record to pick
         last = index == RECORD_BYTES - 1
 
+        # One output register (a pipe stage) between the 48:1 byte mux and ``bytes``, so that the
+        # mux is not in series with the consumer's ready.
+        load = Signal()
         m.d.comb += [
-            self.bytes.payload.eq(self.records.payload.as_value().word_select(index, 8)),
-            self.bytes.valid.eq(self.records.valid),
-            self.records.ready.eq(self.bytes.ready & last),
+            load.eq(self.records.valid & (~self.bytes.valid | self.bytes.ready)),
+            self.records.ready.eq(load & last),
         ]
-        with m.If(self.bytes.valid & self.bytes.ready):
-            m.d.sync += index.eq(Mux(last, 0, index + 1))
+        with m.If(load):
+            m.d.sync += [
+                self.bytes.payload.eq(self.records.payload.as_value().word_select(index, 8)),
+                self.bytes.valid.eq(1),
+                index.eq(Mux(last, 0, index + 1)),
+            ]
+        with m.Elif(self.bytes.ready):
+            m.d.sync += self.bytes.valid.eq(0)
         return m
