@@ -1,0 +1,491 @@
+"""Typed board API over a :class:`host.link.Link`: registers by name, identification,
+configuration, bias table, platform, accumulator, record stream, faults and a status summary.
+
+Registers come from :data:`hdl.registers.REGISTERS`; a register wider than 32 bits is read in one
+burst from its first word (the gateware latches the rest) and written word by word, least
+significant first. Times given to this API are seconds and converted to ticks of the board's clock
+(``CLOCK_HZ``, read by :meth:`Board.identify`). Waits are measured in board time (``TIMEBASE``),
+so they mean the same on hardware and on a simulated board that runs faster than real time.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hdl.accumulator import FRAC_BITS, ACC_FLAG_NAMES
+from hdl.motion import MotionState
+from hdl.protocol import PROTOCOL_VERSION, MAX_BURST
+from hdl.record import RECORD_DTYPE
+from hdl.registers import (REGISTERS, Access, Command, FaultBit, BoardFlag, MAGIC,
+                           GATEWARE_VERSION)
+from hdl.sequencer import SeqState
+
+from .errors import (NfError, NoBoard, PermissionDenied, ProtocolMismatch, GatewareMismatch,
+                     LinkTimeout, DeviceFault, BiasFault, PlatformFault, EStop, RecordLoss)
+from .link import Link
+from .transport import DeviceTransport, open_transport, ftdi_candidates
+
+__all__ = ["Board", "BoardInfo", "PlatformProfile", "AccResult", "open_board", "fault_error"]
+
+_TIMEBASE_MOD = 1 << REGISTERS["TIMEBASE"].width
+
+
+@dataclass(frozen=True)
+class BoardInfo:
+    """What :meth:`Board.identify` read."""
+    url: str
+    magic: int
+    protocol_version: int
+    gateware_version: tuple      # (major, minor)
+    build_hash: int
+    clock_hz: int
+    simulated: bool
+    rtl: bool
+
+
+@dataclass(frozen=True)
+class PlatformProfile:
+    """Platform move profile in SI-like units (converted with the board clock)."""
+    v_max: float                 #: cruise step rate, steps/s
+    v_approach: float            #: final-approach step rate, steps/s
+    accel: float                 #: step-rate change, steps/s^2
+    steps_per_count: float       #: motor steps per platform-encoder count
+    tolerance: int = 2           #: settled within this many counts
+    settle: float = 0.1          #: time within tolerance before settled, s
+    timeout: float = 30.0        #: fault if not settled after this, s (0: never)
+    follow_steps: int = 0        #: fault after this many steps without an encoder change (0: never)
+    dir_invert: bool = False     #: the encoder counts up when dir is low
+
+
+@dataclass(frozen=True)
+class AccResult:
+    """The accumulator's registers: sums in counts * 2**16 (``*_a``) and ticks (``*_d``)."""
+    busy: bool
+    done: bool
+    count: int
+    flags: dict
+    first_seq: int
+    sum_a: int
+    sum_d: int
+    start_a: int
+    end_a: int
+    start_d: int
+    end_d: int
+
+    @property
+    def ordinary_rate(self):
+        """Eq. 9: mean input rate, RLG counts per tick."""
+        return self.sum_a / (1 << FRAC_BITS) / self.sum_d
+
+    @property
+    def moving_rate(self):
+        """Eq. 11: moving-average input rate, RLG counts per tick."""
+        return (self.end_a - self.start_a) / (1 << FRAC_BITS) / (self.end_d - self.start_d)
+
+
+def fault_error(status, detail=""):
+    """The exception for a FAULT_STATUS value (most severe cause first)."""
+    names = [bit.name for bit in FaultBit if status & bit]
+    text = f"board fault: {', '.join(names) or 'none'}" + (f" ({detail})" if detail else "")
+    if status & FaultBit.ESTOP:
+        cls = EStop
+    elif status & (FaultBit.PLAT_FAULT | FaultBit.PLAT_DRIVE):
+        cls = PlatformFault
+    elif status & (FaultBit.BIAS_FAULT | FaultBit.BIAS_DRIVE):
+        cls = BiasFault
+    elif status & FaultBit.RECORD_LOST:
+        cls = RecordLoss
+    else:
+        cls = DeviceFault
+    return cls(text, status=status)
+
+
+def _signed(value, width):
+    return value - (1 << width) if value >> (width - 1) else value
+
+
+class Board:
+    """A board behind a link. Call :meth:`identify` first (``open_board`` does)."""
+
+    def __init__(self, link, *, regs=REGISTERS):
+        self.link = link
+        self.regs = regs
+        self.info = None
+        self.streaming = False
+        self.last_seq = None
+        self.seq_gaps = 0
+
+    @property
+    def clock_hz(self):
+        if self.info is None:
+            raise NfError("identify() the board first")
+        return self.info.clock_hz
+
+    # --- registers ---------------------------------------------------------------------------
+
+    def read_reg(self, name):
+        """Value of register ``name`` (sign-extended if it is signed)."""
+        reg = self.regs[name]
+        if reg.access is Access.CMD:
+            raise ValueError(f"{name} is a command register: it reads 0")
+        words = self.link.read(reg.address, reg.words)
+        return self._value(reg, words)
+
+    def read_regs(self, names):
+        """``{name: value}`` for several registers, read in as few bursts as possible."""
+        regs = sorted((self.regs[n] for n in names), key=lambda r: r.address)
+        out = {}
+        i = 0
+        while i < len(regs):
+            j = i
+            while (j + 1 < len(regs) and regs[j + 1].address == regs[j].address + regs[j].words
+                   and regs[j + 1].address + regs[j + 1].words - regs[i].address <= MAX_BURST):
+                j += 1
+            base = regs[i].address
+            words = self.link.read(base, regs[j].address + regs[j].words - base)
+            for reg in regs[i:j + 1]:
+                out[reg.name] = self._value(reg, words[reg.address - base:][:reg.words])
+            i = j + 1
+        return out
+
+    @staticmethod
+    def _value(reg, words):
+        value = sum(w << (32 * k) for k, w in enumerate(words)) & ((1 << reg.width) - 1)
+        return _signed(value, reg.width) if reg.signed else value
+
+    def write_reg(self, name, value):
+        """Write register ``name``; ``rw`` writes are resent on a timeout, ``cmd`` ones are not."""
+        reg = self.regs[name]
+        if reg.access is Access.RO:
+            raise ValueError(f"{name} is read-only")
+        lo, hi = (-(1 << (reg.width - 1)), (1 << (reg.width - 1)) - 1) if reg.signed else \
+                 (0, (1 << reg.width) - 1)
+        if not lo <= value <= hi:
+            raise ValueError(f"{name} = {value} does not fit {reg.width} bits")
+        value &= (1 << reg.width) - 1
+        words = [(value >> (32 * k)) & 0xFFFF_FFFF for k in range(reg.words)]
+        self.link.write(reg.address, words, idempotent=reg.access is Access.RW)
+
+    def command(self, bits):
+        """Pulse the COMMAND bits (:class:`hdl.registers.Command`); never resent."""
+        self.write_reg("COMMAND", int(Command(bits)))
+
+    # --- identification ----------------------------------------------------------------------
+
+    def identify(self, *, expected_build_hash=None):
+        """Read and check the identification registers; returns (and keeps) a :class:`BoardInfo`.
+        Raises GatewareMismatch (magic, gateware major version or minor too old, build hash) or
+        ProtocolMismatch."""
+        names = ("MAGIC", "PROTOCOL_VERSION", "GATEWARE_VERSION", "BUILD_HASH", "CLOCK_HZ",
+                 "BOARD_FLAGS")
+        v = self.read_regs(names)
+        url = self.link.transport.url
+        if v["MAGIC"] != MAGIC:
+            raise GatewareMismatch(f"{url} answers but is not a north-finder board "
+                                   f"(MAGIC {v['MAGIC']:#010x}, expected {MAGIC:#010x})")
+        if v["PROTOCOL_VERSION"] != PROTOCOL_VERSION:
+            raise ProtocolMismatch(f"{url} speaks protocol version {v['PROTOCOL_VERSION']}, "
+                                   f"this host {PROTOCOL_VERSION}")
+        major, minor = v["GATEWARE_VERSION"] >> 16, v["GATEWARE_VERSION"] & 0xFFFF
+        want = (GATEWARE_VERSION >> 16, GATEWARE_VERSION & 0xFFFF)
+        if major != want[0] or minor < want[1]:
+            raise GatewareMismatch(f"{url} has gateware version {major}.{minor}, this host needs "
+                                   f"{want[0]}.{want[1]} or a later {want[0]}.x")
+        if expected_build_hash is not None and v["BUILD_HASH"] != expected_build_hash:
+            raise GatewareMismatch(f"{url} has build hash {v['BUILD_HASH']:016x}, expected "
+                                   f"{expected_build_hash:016x}")
+        if v["CLOCK_HZ"] == 0:
+            raise GatewareMismatch(f"{url} reports a 0 Hz clock")
+        flags = BoardFlag(v["BOARD_FLAGS"] & int(BoardFlag.SIMULATED | BoardFlag.RTL))
+        self.info = BoardInfo(url=url, magic=v["MAGIC"], protocol_version=v["PROTOCOL_VERSION"],
+                              gateware_version=(major, minor), build_hash=v["BUILD_HASH"],
+                              clock_hz=v["CLOCK_HZ"], simulated=bool(flags & BoardFlag.SIMULATED),
+                              rtl=bool(flags & BoardFlag.RTL))
+        return self.info
+
+    # --- configuration -----------------------------------------------------------------------
+
+    def ticks(self, seconds):
+        """Board clock ticks in ``seconds``."""
+        return round(seconds * self.clock_hz)
+
+    def configure(self, *, bias_turns=None, bias_mark_timeout=None, bias_cpr=None, mark_pos=None,
+                  acc_n=None, acc_m=None, acc_k=None, platform=None):
+        """Write the given settings (None = leave as is). ``bias_mark_timeout`` in s (0: never),
+        ``acc_k`` in RLG counts per bias-table revolution (float, 16 fractional bits kept),
+        ``platform`` a :class:`PlatformProfile`."""
+        if bias_turns is not None:
+            self.write_reg("BIAS_TURNS", bias_turns)
+        if bias_mark_timeout is not None:
+            self.write_reg("BIAS_MARK_TIMEOUT", self.ticks(bias_mark_timeout))
+        if bias_cpr is not None:
+            self.write_reg("BIAS_CPR", bias_cpr)
+        if mark_pos is not None:
+            self.write_reg("MARK_POS", mark_pos)
+        if acc_n is not None:
+            self.write_reg("ACC_N", acc_n)
+        if acc_m is not None:
+            self.write_reg("ACC_M", acc_m)
+        if acc_k is not None:
+            self.write_reg("ACC_K", round(acc_k * (1 << FRAC_BITS)))
+        if platform is not None:
+            self.set_platform_profile(platform)
+
+    def set_platform_profile(self, p):
+        """Write a :class:`PlatformProfile` (NCO increments from steps/s with the board clock)."""
+        f = self.clock_hz
+        self._profile = p
+        self.write_reg("PLAT_V_MAX", round(p.v_max / f * 2 ** 32))
+        self.write_reg("PLAT_V_APPROACH", round(p.v_approach / f * 2 ** 32))
+        self.write_reg("PLAT_ACCEL", max(1, round(p.accel / f ** 2 * 2 ** 48)))
+        self.write_reg("PLAT_TOLERANCE", p.tolerance)
+        self.write_reg("PLAT_SETTLE", self.ticks(p.settle))
+        self.write_reg("PLAT_TIMEOUT", self.ticks(p.timeout))
+        self.write_reg("PLAT_FOLLOW_STEPS", p.follow_steps)
+        self.write_reg("PLAT_CONFIG", int(p.dir_invert))
+
+    _profile = None
+
+    # --- bias table, platform, accumulator ---------------------------------------------------
+
+    def clear_faults(self):
+        """Clear sequencer and motion faults (level causes such as the e-stop persist) and forget
+        the FAULT frames received so far."""
+        self.command(Command.CLEAR_FAULTS)
+        self.link.take_faults()
+
+    def bias_start(self):
+        self.command(Command.BIAS_START)
+
+    def bias_stop(self):
+        self.command(Command.BIAS_STOP)
+
+    def move_platform(self, target, *, wait=True, timeout=60.0):
+        """Move the platform to encoder position ``target``; with ``wait``, return the settled
+        position (faults raise PlatformFault / EStop). ``timeout`` in s of board time."""
+        position = self.read_reg("PLAT_COUNT")
+        steps = 0
+        if self._profile is not None:
+            steps = round((target - position) * self._profile.steps_per_count)
+        self.write_reg("PLAT_TARGET", target)
+        self.write_reg("PLAT_MOVE_STEPS", steps)
+        self.command(Command.PLAT_GO)
+        if wait:
+            return self.wait_settled(timeout=timeout)
+        return None
+
+    def platform_state(self):
+        """Decoded PLAT_STATUS: state, moving, settled, fault, cause bits."""
+        s = self.read_reg("PLAT_STATUS")
+        return {"state": MotionState(s & 0x7).name, "moving": bool(s >> 4 & 1),
+                "settled": bool(s >> 5 & 1), "fault": bool(s >> 6 & 1), "cause": s >> 8 & 0xF}
+
+    def wait_settled(self, *, timeout=60.0):
+        """Wait until the platform has settled; returns PLAT_COUNT."""
+        def settled():
+            st = self.platform_state()
+            if st["fault"]:
+                self.link.take_faults()
+                raise PlatformFault(f"platform fault, cause bits {st['cause']:#x} "
+                                    f"(1 timeout, 2 not following, 4 e-stop, 8 drive)",
+                                    status=self.read_reg("FAULT_STATUS"))
+            return st["settled"]
+        self._wait_for(settled, timeout, "the platform to settle", PlatformFault)
+        return self.read_reg("PLAT_COUNT")
+
+    def acc_start(self):
+        """Start an accumulator dwell at the next mark."""
+        self.command(Command.ACC_START)
+
+    def acc_read(self):
+        """The accumulator's registers as an :class:`AccResult`."""
+        v = self.read_regs(("ACC_STATUS", "ACC_FIRST_SEQ"))
+        for name in ("ACC_SUM_A", "ACC_SUM_D", "ACC_START_A", "ACC_END_A", "ACC_START_D",
+                     "ACC_END_D"):
+            v[name] = self.read_reg(name)          # one burst each: the shared latch
+        s = v["ACC_STATUS"]
+        flags = {n: bool(s >> (16 + i) & 1) for i, n in enumerate(ACC_FLAG_NAMES)}
+        return AccResult(busy=bool(s & 1), done=bool(s >> 1 & 1), count=s >> 2 & 0x1FF,
+                         flags=flags, first_seq=v["ACC_FIRST_SEQ"], sum_a=v["ACC_SUM_A"],
+                         sum_d=v["ACC_SUM_D"], start_a=v["ACC_START_A"], end_a=v["ACC_END_A"],
+                         start_d=v["ACC_START_D"], end_d=v["ACC_END_D"])
+
+    def acc_wait(self, *, timeout):
+        """Wait (board time, s) until the dwell is done; returns :meth:`acc_read`."""
+        self._wait_for(lambda: self.read_reg("ACC_STATUS") >> 1 & 1, timeout,
+                       "the accumulator dwell", LinkTimeout)
+        return self.acc_read()
+
+    def board_time(self):
+        """TIMEBASE in s."""
+        return self.read_reg("TIMEBASE") / self.clock_hz
+
+    def _wait_for(self, predicate, timeout, what, error):
+        start = self.read_reg("TIMEBASE")
+        while not predicate():
+            self.link.poll()
+            self.check_faults(ignore=0 if self.streaming else FaultBit.RECORD_LOST)
+            elapsed = ((self.read_reg("TIMEBASE") - start) % _TIMEBASE_MOD) / self.clock_hz
+            if elapsed > timeout:
+                raise error(f"timed out after {timeout:g} s of board time waiting for {what}")
+
+    # --- records and faults ------------------------------------------------------------------
+
+    def stream(self, enable):
+        """Switch the record stream on or off."""
+        self.streaming = self.link.stream(enable)
+        if not enable:
+            self.last_seq = None
+        return self.streaming
+
+    def iter_records(self, *, max_idle=10.0, strict=False):
+        """Yield arrays of records (RECORD_DTYPE) as they arrive; FAULT frames raise. If no
+        record comes for ``max_idle`` s of board time, LinkTimeout. ``strict``: a sequence gap
+        or a ``lost`` flag raises RecordLoss (otherwise they are counted in ``seq_gaps``)."""
+        idle_since = None
+        empty = 0
+        while True:
+            self.link.poll()
+            self.check_faults(ignore=0 if strict else FaultBit.RECORD_LOST)
+            recs = self.link.take_records()
+            if recs.size:
+                self._check_seq(recs, strict)
+                idle_since, empty = None, 0
+                yield recs
+                continue
+            empty += 1
+            if empty % 8 == 0:              # look at the board clock now and then
+                now = self.read_reg("TIMEBASE")
+                if idle_since is None:
+                    idle_since = now
+                elif ((now - idle_since) % _TIMEBASE_MOD) / self.clock_hz > max_idle:
+                    raise LinkTimeout(f"no records for {max_idle:g} s of board time "
+                                      "(is the bias table running?)")
+
+    def collect(self, count, *, max_idle=10.0, strict=False):
+        """At least ``count`` records (all that arrived), as one array."""
+        parts, total = [], 0
+        for recs in self.iter_records(max_idle=max_idle, strict=strict):
+            parts.append(recs)
+            total += recs.size
+            if total >= count:
+                break
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=RECORD_DTYPE)
+
+    def _check_seq(self, recs, strict):
+        seq = recs["seq"].astype(np.int64)
+        prev = np.concatenate(([self.last_seq if self.last_seq is not None else seq[0] - 1],
+                               seq[:-1]))
+        gaps = int(np.count_nonzero((seq - prev) % (1 << 32) != 1))
+        lost = int(np.count_nonzero(recs["lost"]))
+        self.last_seq = int(seq[-1])
+        self.seq_gaps += gaps
+        if strict and (gaps or lost):
+            raise RecordLoss(f"{gaps} sequence gap(s), {lost} record(s) flagged lost",
+                             status=FaultBit.RECORD_LOST)
+
+    def check_faults(self, *, ignore=0):
+        """Raise the exception for the FAULT frames received (bits in ``ignore`` excepted)."""
+        status = 0
+        for value in self.link.take_faults():
+            status |= value
+        status &= ~int(ignore)
+        if status:
+            raise fault_error(status)
+
+    # --- summary -----------------------------------------------------------------------------
+
+    def status(self):
+        """A summary dict of the board's state (JSON-friendly)."""
+        v = self.read_regs(("TIMEBASE", "RLG_COUNT", "BIAS_COUNT", "PLAT_COUNT", "DECODER_ERRORS",
+                            "PLAT_ERRORS", "CORE_STATUS", "BIAS_PHASE", "SEQ", "LOST_TOTAL"))
+        v.update(self.read_regs(("BIAS_TURNS", "BIAS_STATUS", "BIAS_REVERSALS")))
+        v.update(self.read_regs(("PLAT_TARGET", "PLAT_STATUS", "PLAT_ERROR", "PLAT_STEPS")))
+        v.update(self.read_regs(("ACC_N", "ACC_M", "ACC_STATUS", "ACC_FIRST_SEQ")))
+        v.update(self.read_regs(("FAULT_STATUS", "LINK_FRAMES_OK", "LINK_CRC_ERRORS",
+                                 "LINK_FRAMING_ERRORS", "LINK_UART_ERRORS", "LINK_ERROR_RESPONSES",
+                                 "LINK_BUSY_DROPS")))
+        bias, plat, core = v["BIAS_STATUS"], v["PLAT_STATUS"], v["CORE_STATUS"]
+        acc = v["ACC_STATUS"]
+        info = self.info
+        return {
+            "board": None if info is None else {
+                "url": info.url, "gateware_version": "%d.%d" % info.gateware_version,
+                "build_hash": f"{info.build_hash:016x}", "clock_hz": info.clock_hz,
+                "simulated": info.simulated, "rtl": info.rtl},
+            "time_s": v["TIMEBASE"] / self.clock_hz,
+            "core": {"rlg_count": v["RLG_COUNT"], "bias_count": v["BIAS_COUNT"],
+                     "bias_phase": v["BIAS_PHASE"], "seq": v["SEQ"], "lost_total": v["LOST_TOTAL"],
+                     "decoder_errors": {"rlg": v["DECODER_ERRORS"] & 0xFFFF,
+                                        "bias": v["DECODER_ERRORS"] >> 16,
+                                        "platform": v["PLAT_ERRORS"]},
+                     "sticky_errors": core & 7, "bias_index_seen": bool(core >> 3 & 1),
+                     "platform_homed": bool(core >> 4 & 1), "fifo_level": core >> 8 & 0xFF},
+            "bias": {"state": _enum_name(SeqState, bias & 7), "turn": bias >> 8 & 0xFF,
+                     "turns": v["BIAS_TURNS"], "fault": bool(bias >> 16 & 1),
+                     "fault_cause": bias >> 17 & 7, "motor_enable": bool(bias >> 20 & 1),
+                     "motor_dir": bias >> 21 & 1, "reversals": v["BIAS_REVERSALS"]},
+            "platform": {"state": _enum_name(MotionState, plat & 7), "position": v["PLAT_COUNT"],
+                         "target": v["PLAT_TARGET"], "error": v["PLAT_ERROR"],
+                         "steps": v["PLAT_STEPS"], "moving": bool(plat >> 4 & 1),
+                         "settled": bool(plat >> 5 & 1), "fault": bool(plat >> 6 & 1),
+                         "fault_cause": plat >> 8 & 0xF, "enable": bool(plat >> 12 & 1)},
+            "accumulator": {"n": v["ACC_N"], "m": v["ACC_M"], "busy": bool(acc & 1),
+                            "done": bool(acc >> 1 & 1), "count": acc >> 2 & 0x1FF,
+                            "first_seq": v["ACC_FIRST_SEQ"]},
+            "faults": [bit.name for bit in FaultBit if v["FAULT_STATUS"] & bit],
+            "board_link": {"frames_ok": v["LINK_FRAMES_OK"], "crc_errors": v["LINK_CRC_ERRORS"],
+                           "framing_errors": v["LINK_FRAMING_ERRORS"],
+                           "uart_errors": v["LINK_UART_ERRORS"],
+                           "error_responses": v["LINK_ERROR_RESPONSES"],
+                           "busy_drops": v["LINK_BUSY_DROPS"]},
+            "host_link": self.link.counters,
+        }
+
+    def close(self):
+        self.link.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _enum_name(enum, value):
+    try:
+        return enum(value).name
+    except ValueError:
+        return str(value)
+
+
+def open_board(url=None, *, device=None, expected_build_hash=None, timeout=0.5, retries=2,
+               trace=None):
+    """Open and identify a board: an in-process byte ``device`` (``--sim``), a ``url``, or
+    (neither) the first FTDI bridge of a supported board that answers with the right MAGIC.
+    Returns an identified :class:`Board`."""
+    def attempt(transport):
+        board = Board(Link(transport, timeout=timeout, retries=retries, trace=trace))
+        try:
+            board.identify(expected_build_hash=expected_build_hash)
+        except BaseException:
+            transport.close()
+            raise
+        return board
+
+    if device is not None:
+        return attempt(DeviceTransport(device))
+    if url:
+        return attempt(open_transport(url))
+    candidates = ftdi_candidates()
+    tried = []
+    for cand, desc in candidates:
+        try:
+            return attempt(open_transport(cand))
+        except PermissionDenied:
+            raise
+        except (NoBoard, LinkTimeout, GatewareMismatch) as exc:
+            tried.append(f"{cand} ({desc}): {exc}")
+    if tried:
+        raise NoBoard("no FTDI bridge answered as a north-finder board: " + "; ".join(tried))
+    raise NoBoard("no board found: no FT231X (0403:6015) or FT2232H (0403:6010) USB bridge")

@@ -1,0 +1,265 @@
+"""The host side of the framed protocol (:mod:`hdl.protocol`, ``docs/protocol.md``).
+
+One command at a time: each request gets a tag (1..255, 0 is for unsolicited frames), and the
+response with that tag ends the wait; a late response to an earlier, timed-out request is counted
+(``stale``) and dropped. Idempotent requests (reads, writes of ``rw`` registers, STREAM) are
+resent up to ``retries`` times after a timeout; command strobes are never resent. RECORD frames
+are decoded in batches into :data:`hdl.record.RECORD_DTYPE` arrays and FAULT frames queued, apart
+from the responses. Garbage and corrupt frames are skipped (the deframer resynchronises at the next
+flag) and counted.
+
+Timeouts: on a real transport ``timeout`` seconds of wall time; on a simulated one (the board
+model runs inside ``read()``, so wall time says nothing) ``sim_reads`` reads in a row that bring
+nothing.
+
+The trace hook, ``trace(direction, frame)``, sees every good frame (direction ``"tx"`` or
+``"rx"``) and every dropped one (``"bad"``, with a reason string instead of a frame): use
+:func:`logging_trace` for ``-vv``.
+"""
+
+import collections
+import struct
+import time
+
+import numpy as np
+
+from hdl.protocol import (PROTOCOL_VERSION, MAX_BURST, FrameType, ErrorCode, Deframer, Frame,
+                          encode_frame)
+from hdl.record import RECORD_BYTES, RECORD_DTYPE, decode_records
+
+from .errors import LinkTimeout, ProtocolMismatch, CommandRejected
+
+__all__ = ["Link", "logging_trace", "READ_CHUNK"]
+
+#: Bytes asked of the transport per read.
+READ_CHUNK = 4096
+
+_RESPONSE = {FrameType.READ: FrameType.READ_DATA, FrameType.WRITE: FrameType.WRITE_ACK,
+             FrameType.STREAM: FrameType.STREAM_ACK}
+
+
+def logging_trace(logger):
+    """A trace hook that logs each frame at DEBUG level on ``logger``."""
+    def trace(direction, frame):
+        if direction == "bad":
+            logger.debug("link: dropped %s", frame)
+        else:
+            logger.debug("link %s %r", direction, frame)
+    return trace
+
+
+class Link:
+    """Requests and unsolicited frames over a transport (:mod:`host.transport`)."""
+
+    def __init__(self, transport, *, timeout=0.5, retries=2, sim_reads=4, trace=None):
+        self.transport = transport
+        self.timeout, self.retries, self.sim_reads = timeout, retries, sim_reads
+        self.trace = trace
+        self.deframer = Deframer()
+        self._tag = 0
+        self._record_bytes = bytearray()
+        self._records = []                 # decoded arrays not yet taken
+        self.faults = collections.deque()  # FAULT_STATUS values of FAULT frames, oldest first
+        self.counts = collections.Counter()
+        self._pending_tag = None
+
+    # --- counters ----------------------------------------------------------------------------
+
+    @property
+    def counters(self):
+        """Link statistics: good frames, dropped frames by reason, timeouts, retries, ..."""
+        return {"frames_ok": self.deframer.frames_ok, "crc_errors": self.deframer.crc_errors,
+                "framing_errors": self.deframer.framing_errors,
+                **{k: self.counts[k] for k in ("bad_version", "bad_record", "stale", "unexpected",
+                                               "timeouts", "retries", "records", "faults")}}
+
+    # --- requests ----------------------------------------------------------------------------
+
+    def read(self, addr, count=1):
+        """``count`` 32-bit words from word address ``addr`` (one burst, up to MAX_BURST)."""
+        if not 1 <= count <= MAX_BURST:
+            raise ValueError(f"a burst is 1..{MAX_BURST} words, not {count}")
+        frame = self.request(FrameType.READ, struct.pack("<HB", addr, count), idempotent=True)
+        base, got = struct.unpack_from("<HB", frame.body)
+        if (base, got) != (addr, count) or len(frame.body) != 3 + 4 * count:
+            raise CommandRejected(f"READ_DATA for {base:#x}+{got} answers a READ of {addr:#x}+{count}")
+        return list(struct.unpack_from(f"<{count}I", frame.body, 3))
+
+    def write(self, addr, words, *, idempotent):
+        """Write 32-bit ``words`` from word address ``addr``. ``idempotent``: may be resent (only
+        ``rw`` registers; a command strobe is not)."""
+        words = [w & 0xFFFF_FFFF for w in words]
+        if not 1 <= len(words) <= MAX_BURST:
+            raise ValueError(f"a burst is 1..{MAX_BURST} words, not {len(words)}")
+        body = struct.pack(f"<HB{len(words)}I", addr, len(words), *words)
+        frame = self.request(FrameType.WRITE, body, idempotent=idempotent)
+        if frame.body[:3] != body[:3]:
+            raise CommandRejected(f"WRITE_ACK {frame.body.hex()} answers a WRITE of {addr:#x}")
+
+    def stream(self, enable):
+        """Switch the record stream on or off; returns the setting the board acknowledged."""
+        frame = self.request(FrameType.STREAM, bytes([1 if enable else 0]), idempotent=True)
+        if len(frame.body) != 1:
+            raise CommandRejected(f"STREAM_ACK with a {len(frame.body)}-byte body")
+        return bool(frame.body[0] & 1)
+
+    def request(self, ftype, body, *, idempotent, timeout=None):
+        """Send a command and return its response :class:`Frame` (READ_DATA, WRITE_ACK or
+        STREAM_ACK); ERROR responses raise, timeouts are retried if ``idempotent``."""
+        ftype = FrameType(ftype)
+        attempts = 1 + (self.retries if idempotent else 0)
+        for attempt in range(attempts):
+            if attempt:
+                self.counts["retries"] += 1
+            tag = self._next_tag()
+            self._send(Frame(PROTOCOL_VERSION, ftype, tag, body))
+            self._pending_tag = tag
+            try:
+                frame = self._wait(tag, _RESPONSE[ftype], timeout)
+            finally:
+                self._pending_tag = None
+            if frame is not None:
+                return frame
+            self.counts["timeouts"] += 1
+        what = "" if idempotent else " (a command strobe: not resent)"
+        raise LinkTimeout(f"no answer to {ftype.name} from {self.transport.url} after "
+                          f"{attempts} attempt(s){what}")
+
+    def _next_tag(self):
+        self._tag = self._tag % 255 + 1
+        return self._tag
+
+    def _send(self, frame):
+        if self.trace:
+            self.trace("tx", frame)
+        self.transport.write(encode_frame(frame.type, frame.tag, frame.body))
+
+    def _wait(self, tag, rtype, timeout):
+        timeout = self.timeout if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        empty = 0
+        while True:
+            for frame in self._receive():
+                if frame.type is FrameType.ERROR or frame.type == rtype:
+                    if frame.tag != tag:
+                        self.counts["stale"] += 1
+                        self._bad(f"stale {frame!r} (waiting for tag {tag})")
+                        continue
+                    if frame.type is FrameType.ERROR:
+                        self._error(frame)
+                    return frame
+                self.counts["unexpected"] += 1
+                self._bad(f"unexpected {frame!r}")
+            if self._got_bytes:
+                empty = 0
+            else:
+                empty += 1
+            if self.transport.simulated:
+                if empty >= self.sim_reads:
+                    return None
+            elif time.monotonic() >= deadline:
+                return None
+
+    def _error(self, frame):
+        code, what = (frame.body + b"\0\0")[:2]
+        try:
+            name = ErrorCode(code).name
+        except ValueError:
+            name = f"code {code}"
+        try:
+            cmd = FrameType(what).name
+        except ValueError:
+            cmd = f"type {what:#x}"
+        if code == ErrorCode.BAD_VERSION:
+            raise ProtocolMismatch(f"the board refuses protocol version {PROTOCOL_VERSION} "
+                                   f"(ERROR {name} for {cmd})")
+        raise CommandRejected(f"the board rejected {cmd}: {name}")
+
+    # --- receiving ---------------------------------------------------------------------------
+
+    def poll(self):
+        """One read of the transport; dispatches records and faults. Returns the responses that
+        arrived outside any request (counted as stale). On a simulated board this is where the
+        simulation advances (by up to its idle limit)."""
+        stray = list(self._receive())
+        for frame in stray:
+            self.counts["stale"] += 1
+            self._bad(f"stale {frame!r}")
+        return bool(self._got_bytes)
+
+    def _receive(self):
+        """Frames (responses only) from one read; RECORD and FAULT frames are queued."""
+        data = self.transport.read(READ_CHUNK)
+        self._got_bytes = len(data)
+        if not data:
+            return []
+        before = (self.deframer.crc_errors, self.deframer.framing_errors)
+        frames = self.deframer.feed(data)
+        if self.trace:
+            after = (self.deframer.crc_errors, self.deframer.framing_errors)
+            for _ in range(after[0] - before[0]):
+                self.trace("bad", "frame with a bad CRC")
+            for _ in range(after[1] - before[1]):
+                self.trace("bad", "badly framed bytes (runt, oversize or bad escape)")
+        out = []
+        for frame in frames:
+            if self.trace:
+                self.trace("rx", frame)
+            if frame.version != PROTOCOL_VERSION:
+                self.counts["bad_version"] += 1
+                if self._pending_tag is not None and frame.tag == self._pending_tag:
+                    raise ProtocolMismatch(f"the board answered in protocol version "
+                                           f"{frame.version}, this host speaks {PROTOCOL_VERSION}")
+                self._bad(f"frame of protocol version {frame.version}: {frame!r}")
+                continue
+            if frame.type is FrameType.RECORD:
+                if len(frame.body) != RECORD_BYTES:
+                    self.counts["bad_record"] += 1
+                    self._bad(f"RECORD of {len(frame.body)} bytes")
+                    continue
+                self._record_bytes += frame.body
+                self.counts["records"] += 1
+            elif frame.type is FrameType.FAULT:
+                if len(frame.body) != 4:
+                    self._bad(f"FAULT of {len(frame.body)} bytes")
+                    self.counts["unexpected"] += 1
+                    continue
+                self.faults.append(struct.unpack("<I", frame.body)[0])
+                self.counts["faults"] += 1
+            elif frame.tag == 0:
+                self.counts["unexpected"] += 1
+                self._bad(f"unexpected {frame!r}")
+            else:
+                out.append(frame)
+        if self._record_bytes:
+            self._records.append(decode_records(self._record_bytes))
+            self._record_bytes.clear()
+        return out
+
+    _got_bytes = 0
+
+    def _bad(self, reason):
+        if self.trace:
+            self.trace("bad", reason)
+
+    def take_records(self):
+        """All records received so far and not yet taken, as one RECORD_DTYPE array."""
+        if not self._records:
+            return np.zeros(0, dtype=RECORD_DTYPE)
+        out = self._records[0] if len(self._records) == 1 else np.concatenate(self._records)
+        self._records = []
+        return out
+
+    @property
+    def pending_records(self):
+        """Number of records received and not yet taken."""
+        return sum(len(a) for a in self._records)
+
+    def take_faults(self):
+        """The FAULT_STATUS values of FAULT frames received and not yet taken, oldest first."""
+        out = list(self.faults)
+        self.faults.clear()
+        return out
+
+    def close(self):
+        self.transport.close()
