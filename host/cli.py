@@ -1,0 +1,503 @@
+"""``nf-host``: the command line of the north finder (``docs/cli.md``).
+
+Parses and checks the arguments up front, converts them to SI and calls the procedure of the
+subcommand (``host.procedures.<name>``, ``sim.server.serve`` for ``sim-board``), imported only when
+that subcommand runs. Prints the result for people or as JSON (:mod:`host.output`). Exit status:
+0 on success, ``NfError.exit_code`` for the host's errors, 2 for a bad command line, 130 after
+Ctrl-C (once the procedure has cleaned up and saved its data), 1 for anything else (a bug).
+"""
+
+import argparse
+import importlib
+import logging
+import math
+import os
+import sys
+import traceback
+
+from . import output
+from .progress import Progress
+from .units import parse_angle, from_arcsec, from_arcmin, deg
+
+__all__ = ["main", "build_parser", "ESTIMATORS", "LOAD_BOARDS", "LOAD_VARIANTS", "MAX_LATITUDE_DEG",
+           "EXIT_USAGE", "EXIT_INTERRUPTED", "DEFAULT_SIM_PORT"]
+
+PROG = "nf-host"
+#: Estimators a find can use (host.estimators): the paper's ordinary and moving averages and GLS.
+ESTIMATORS = ("ordinary", "moving", "gls")
+DEFAULT_ESTIMATOR = "moving"
+#: Boards and bitstream variants of ``nf-host load`` (as in hdl.build).
+LOAD_BOARDS = ("icehx8k-evn", "ulx3s-25f")
+LOAD_VARIANTS = ("bringup", "instrument")
+#: Beyond this latitude (degrees) the horizontal Earth rate is too small to find north.
+MAX_LATITUDE_DEG = 85.0
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+DEFAULT_SIM_PORT = 9400
+#: Default of --sweep-step: the paper's linearity test, arc-minutes.
+DEFAULT_SWEEP_STEP_ARCMIN = 1.002
+
+_log = logging.getLogger("host.cli")
+
+
+# --- argument types (each raises ArgumentTypeError with a message for the user) -------------
+
+def _angle(text):
+    try:
+        return parse_angle(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _latitude(text):
+    rad = _angle(text)
+    if not math.isfinite(rad) or abs(deg(rad)) > MAX_LATITUDE_DEG:
+        raise argparse.ArgumentTypeError(
+            f"latitude {text} is beyond ±{MAX_LATITUDE_DEG:g}°: the horizontal Earth rate "
+            "(cos latitude) is too small there to find north")
+    return rad
+
+
+def _float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _seconds(text):
+    value = _float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a time > 0 s, not {text}")
+    return value
+
+
+def _count(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
+    return value
+
+
+def _seed(text):
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, not {value}")
+    return value
+
+
+def _sigma_arcsec(text):
+    value = _float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 arc-seconds, not {text}")
+    return from_arcsec(value)
+
+
+def _step_arcmin(text):
+    value = _float(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("the sweep step must not be 0")
+    return from_arcmin(value)
+
+
+def _setting(text):
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, not {text!r}")
+    if not all(part.isidentifier() for part in key.split(".")):
+        raise argparse.ArgumentTypeError(f"bad key {key!r}: words of letters, digits and _, "
+                                         "joined by dots")
+    return key, _setting_value(raw.strip())
+
+
+def _setting_value(raw):
+    """``--set`` values: true/false/none, integers, floats, else the text itself."""
+    low = raw.lower()
+    if low in ("true", "yes", "on"):
+        return True
+    if low in ("false", "no", "off"):
+        return False
+    if low in ("none", "null"):
+        return None
+    for conv in (lambda s: int(s, 0), float):
+        try:
+            return conv(raw)
+        except ValueError:
+            pass
+    return raw
+
+
+def _png(text):
+    if not text.lower().endswith(".png"):
+        raise argparse.ArgumentTypeError(f"the plot is written as PNG: give a FILE.png, not {text!r}")
+    return text
+
+
+def _port(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0..65535, not {value}")
+    return value
+
+
+# --- the parser ----------------------------------------------------------------------------
+
+def _parents():
+    out = argparse.ArgumentParser(add_help=False)
+    g = out.add_argument_group("output")
+    g.add_argument("--json", action="store_true", help="print the result as JSON on stdout (no progress bar)")
+    g.add_argument("--plot", metavar="FILE.png", type=_png, help="also plot the result into FILE.png")
+    g.add_argument("-v", "--verbose", action="count", default=0, help="log more on stderr (-v info, -vv debug)")
+
+    board = argparse.ArgumentParser(add_help=False)
+    g = board.add_argument_group("board and twin")
+    g.add_argument("--device", metavar="URL",
+                   help="the board: ftdi://ftdi:231x/1, socket://HOST:PORT (nf-host sim-board) or a "
+                        "serial device path; default $NF_DEVICE, else the first FTDI board found")
+    g.add_argument("--sim", action="store_true", help="run against the simulated board, in-process")
+    g.add_argument("--preset", metavar="NAME", help="configuration preset (e.g. paper)")
+    g.add_argument("--seed", metavar="INT", type=_seed, help="random seed of the simulated board")
+    g.add_argument("--set", metavar="KEY=VALUE", type=_setting, action="append", default=[],
+                   dest="settings", help="override one setting of the preset (repeatable)")
+    g.add_argument("--latitude", metavar="DEG", type=_latitude,
+                   help=f"latitude of the site, degrees (or D°M′S″), within ±{MAX_LATITUDE_DEG:g}°")
+
+    out_file = argparse.ArgumentParser(add_help=False)
+    out_file.add_argument("--out", metavar="FILE",
+                          help="save the raw records and metadata to FILE as they arrive (docs/datafile.md)")
+
+    find = argparse.ArgumentParser(add_help=False)
+    g = find.add_argument_group("find")
+    g.add_argument("--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR,
+                   help=f"rate estimator per position (default {DEFAULT_ESTIMATOR})")
+    g.add_argument("-N", "--samples", metavar="N", type=_count,
+                   help="samples (bias-table revolutions) per position")
+    g.add_argument("--dwell", metavar="SECONDS", type=_seconds,
+                   help="time per position, s (instead of -N)")
+    g.add_argument("-M", "--moving-points", metavar="M", type=_count,
+                   help="start points of the moving average, 1..N")
+    g.add_argument("--target-sigma", metavar="ARCSEC", type=_sigma_arcsec,
+                   help="stop a position's dwell once the live 1σ of the azimuth reaches this")
+    g.add_argument("--east", metavar="DEG", type=_angle,
+                   help="platform angle at which the sensitive axis points roughly east: skips the "
+                        "coarse find")
+    return out, board, out_file, find
+
+
+_EPILOGS = {
+    "find": """examples:
+  nf-host find --sim --latitude 28.2
+  nf-host find --sim --preset paper --seed 7 --estimator ordinary -N 48 --json
+  nf-host find --device ftdi://ftdi:231x/1 --latitude 28.2 --dwell 100 --out run.nfr --plot run.png
+  nf-host find --sim --set rlg.arw=2e-4 --target-sigma 10""",
+    "campaign": """examples:
+  nf-host campaign --sim --runs 10 --latitude 28.2
+  nf-host campaign --device socket://localhost:9400 --runs 10 --out campaign.nfr --json""",
+    "sweep": """examples:
+  nf-host sweep --sim --count 120 --step 1.002
+  nf-host sweep --sim --east 90 --count 20 --step -1 --plot linearity.png""",
+    "record": """examples:
+  nf-host record --sim --duration 600 --out raw.nfr
+  nf-host record --device ftdi://ftdi:231x/1 --angle 90 --duration 3600 --out hour.nfr""",
+    "replay": """examples:
+  nf-host replay run.nfr
+  nf-host replay run.nfr --estimator gls --json
+  nf-host replay --recover crashed.nfr -N 48 -M 15""",
+    "allan": """examples:
+  nf-host allan hour.nfr --plot allan.png
+  nf-host allan --sim --duration 3600 --out hour.nfr --json""",
+    "status": """examples:
+  nf-host status --device ftdi://ftdi:231x/1
+  nf-host status --sim --registers --json""",
+    "load": """examples:
+  nf-host load                                   # build/ulx3s-25f-instrument/top.bit into SRAM
+  nf-host load --board icehx8k-evn --variant bringup
+  nf-host load build/ulx3s-25f-instrument/top.bit --flash""",
+    "sim-board": """examples:
+  nf-host sim-board                              # serves socket://127.0.0.1:9400
+  nf-host sim-board --port 0 --preset paper --seed 3 --heading 123.4 --json
+  nf-host find --device socket://127.0.0.1:9400  # in another terminal""",
+}
+
+
+def build_parser():
+    """The argparse parser of ``nf-host`` with its subcommands."""
+    from .errors import exit_codes
+    codes = "\n".join(f"  {code:3d}  {name:18s} {doc.split('. ')[0].rstrip('.')}"
+                      for code, name, doc in exit_codes())
+    parser = argparse.ArgumentParser(
+        prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Drive the rate-biased RLG north finder (or its digital twin) and find true north.",
+        epilog=f"""examples:
+  nf-host find --sim --latitude 28.2     # a whole find on the simulated board
+  nf-host status --device ftdi://ftdi:231x/1
+  nf-host SUBCOMMAND --help              # options and examples of one subcommand
+
+exit status:
+{codes}
+  130  -                  interrupted (Ctrl-C), after the data so far was saved""")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    common, board, out_file, find = _parents()
+    sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND")
+
+    def add(name, help, parents):
+        p = sub.add_parser(name, help=help, description=help + ".", parents=parents,
+                           epilog=_EPILOGS[name], formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.set_defaults(_parser=p)
+        return p
+
+    add("find", "coarse find, then the two-position fine find: azimuth of the platform zero",
+        [common, board, out_file, find])
+    p = add("campaign", "repeat the find to measure its spread", [common, board, out_file, find])
+    p.add_argument("--runs", type=_count, default=10, help="number of finds (default 10)")
+    p = add("sweep", "finds at platform angles stepped across east (linearity)",
+            [common, board, out_file, find])
+    p.add_argument("--step", metavar="ARCMIN", type=_step_arcmin, default=from_arcmin(DEFAULT_SWEEP_STEP_ARCMIN),
+                   help=f"platform step between finds, arc-minutes (default {DEFAULT_SWEEP_STEP_ARCMIN})")
+    p.add_argument("--count", type=_count, default=10, help="number of finds (default 10)")
+    p = add("record", "record raw revolution records at one platform angle", [common, board, out_file])
+    p.add_argument("--duration", metavar="SECONDS", type=_seconds, required=True, help="how long, s")
+    p.add_argument("--angle", metavar="DEG", type=_angle,
+                   help="move the platform to this angle first (default: stay)")
+    p = add("replay", "recompute a find from a data file", [common, find])
+    p.add_argument("file", metavar="FILE", help="data file written with --out")
+    p.add_argument("--recover", action="store_true",
+                   help="use the records before a truncation or damage instead of failing")
+    p.add_argument("--latitude", metavar="DEG", type=_latitude, help="override the file's latitude")
+    p.add_argument("--set", metavar="KEY=VALUE", type=_setting, action="append", default=[],
+                   dest="settings", help="override one setting (repeatable)")
+    p = add("allan", "Allan deviation of the input rate, from a data file or a new recording",
+            [common, board, out_file])
+    p.add_argument("file", metavar="FILE", nargs="?", help="data file to analyse (else record from the board)")
+    p.add_argument("--duration", metavar="SECONDS", type=_seconds, help="recording time without FILE, s")
+    p.add_argument("--angle", metavar="DEG", type=_angle, help="platform angle of the recording")
+    p.add_argument("--recover", action="store_true", help="use the records before a damaged part of FILE")
+    p = add("status", "identify the board and show its status", [common, board])
+    p.add_argument("--registers", action="store_true", help="also dump every register")
+    p = add("load", "load a bitstream into the FPGA (openFPGALoader)", [common])
+    p.add_argument("bitstream", metavar="BITSTREAM", nargs="?",
+                   help="file to load (default build/BOARD-VARIANT/top.bit or top.bin)")
+    p.add_argument("--board", choices=LOAD_BOARDS, default="ulx3s-25f", help="FPGA board (default ulx3s-25f)")
+    p.add_argument("--variant", choices=LOAD_VARIANTS, default="instrument",
+                   help="bitstream variant when no BITSTREAM is given (default instrument)")
+    p.add_argument("--flash", action="store_true", help="write the configuration flash, not SRAM")
+    p = add("sim-board", "serve the simulated board on TCP for --device socket://...", [common])
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=_port, default=DEFAULT_SIM_PORT,
+                   help=f"TCP port (default {DEFAULT_SIM_PORT}; 0 picks a free one)")
+    p.add_argument("--preset", metavar="NAME", help="twin preset (e.g. paper)")
+    p.add_argument("--seed", metavar="INT", type=_seed, help="random seed")
+    p.add_argument("--set", metavar="KEY=VALUE", type=_setting, action="append", default=[],
+                   dest="settings", help="override one setting of the preset (repeatable)")
+    p.add_argument("--latitude", metavar="DEG", type=_latitude, help="simulated latitude, degrees")
+    p.add_argument("--heading", metavar="DEG", type=_angle,
+                   help="true azimuth of the simulated platform zero, degrees (default: the preset's)")
+    return parser
+
+
+def _version():
+    from importlib import metadata
+    try:
+        return metadata.version("north-finder")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _validate(args):
+    """Checks across arguments; calls the subcommand parser's error() (exit 2) on the first."""
+    error = args._parser.error
+    if getattr(args, "sim", False) and getattr(args, "device", None):
+        error("--sim and --device exclude each other: the simulated board or a real one")
+    if getattr(args, "seed", None) is not None and getattr(args, "device", None):
+        error("--seed seeds the simulated board; it means nothing with --device")
+    if args.command == "replay" and args.east is not None:
+        error("--east steers the coarse find on a board; a replay has no platform to move")
+    n, m = getattr(args, "samples", None), getattr(args, "moving_points", None)
+    if n is not None and getattr(args, "dwell", None) is not None:
+        error("give the dwell as -N samples or as --dwell seconds, not both")
+    if n is not None and m is not None and m > n:
+        error(f"-M {m} is more than -N {n}: the moving average needs 1 <= M <= N")
+    if args.command == "allan":
+        if args.file is not None and (args.device or args.sim):
+            error("give a FILE to analyse or a board to record from (--device/--sim), not both")
+        if args.file is not None and (args.duration is not None or args.out or args.angle is not None):
+            error("--duration, --angle and --out are for recording; FILE is already recorded")
+        if args.file is None and args.duration is None:
+            error("recording from the board needs --duration SECONDS (or give a FILE)")
+    for name in ("out", "plot"):
+        path = getattr(args, name, None)
+        if path is None:
+            continue
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            error(f"--{name} {path}: the folder {folder} does not exist")
+        if name == "out" and os.path.exists(path):
+            error(f"--out {path} exists; a data file is never overwritten")
+    for name in ("file", "bitstream"):
+        path = getattr(args, name, None)
+        if path is not None and not os.path.isfile(path):
+            error(f"{path}: no such file")
+
+
+# --- dispatch ------------------------------------------------------------------------------
+
+def _target(module_name, func_name, command):
+    """``module_name.func_name``, imported now; a clear NfError if this version lacks it."""
+    from .errors import NfError
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:
+            raise
+        raise NfError(f"'{command}' is not available: {module_name} is missing from this installation",
+                      hint="reinstall north-finder (pip install -e .)") from None
+    fn = getattr(module, func_name, None)
+    if not callable(fn):
+        raise NfError(f"'{command}' is not available: {module_name}.{func_name} is missing",
+                      hint="update north-finder; this version lacks the subcommand") from None
+    return fn
+
+
+def _board_kwargs(args):
+    device = args.device
+    if device is None and not args.sim:
+        device = os.environ.get("NF_DEVICE") or None
+    return {"device": device, "sim": args.sim, "preset": args.preset, "seed": args.seed,
+            "settings": dict(args.settings), "latitude": args.latitude}
+
+
+def _find_kwargs(args):
+    return {"estimator": args.estimator, "samples": args.samples, "moving_points": args.moving_points,
+            "dwell": args.dwell, "target_sigma": args.target_sigma, "east_angle": args.east}
+
+
+def _kwargs(args, progress):
+    """The keyword arguments of the subcommand's procedure (SI units; docs/cli.md)."""
+    c = args.command
+    common = {"plot": args.plot, "progress": progress}
+    if c in ("find", "campaign", "sweep"):
+        kw = {**_board_kwargs(args), **_find_kwargs(args), "out": args.out, **common}
+        if c == "campaign":
+            kw["runs"] = args.runs
+        if c == "sweep":
+            kw.update(step_angle=args.step, count=args.count)
+        return kw
+    if c == "record":
+        return {**_board_kwargs(args), "duration": args.duration, "angle": args.angle, "out": args.out,
+                **common}
+    if c == "replay":
+        return {"file": args.file, "recover": args.recover, **_find_kwargs(args),
+                "latitude": args.latitude, "settings": dict(args.settings), **common}
+    if c == "allan":
+        board = _board_kwargs(args) if args.file is None else {}
+        return {"file": args.file, "recover": args.recover, "duration": args.duration, "angle": args.angle,
+                "out": args.out, **board, **common}
+    if c == "status":
+        return {**_board_kwargs(args), "registers": args.registers, **common}
+    if c == "load":
+        return {"bitstream": args.bitstream, "board": args.board, "variant": args.variant,
+                "flash": args.flash, **common}
+    if c == "sim-board":
+        def ready(url):
+            if args.json:
+                print(output.dumps({"command": c, "ok": True, "url": url}), flush=True)
+            else:
+                print(f"serving the simulated board on {url} (Ctrl-C to stop)", flush=True)
+        return {"host": args.host, "port": args.port, "preset": args.preset, "seed": args.seed,
+                "settings": dict(args.settings), "latitude": args.latitude, "heading": args.heading,
+                "ready": ready, "progress": progress}
+    raise AssertionError(c)
+
+
+_TARGETS = {"find": ("host.procedures", "find"), "campaign": ("host.procedures", "campaign"),
+            "sweep": ("host.procedures", "sweep"), "record": ("host.procedures", "record"),
+            "replay": ("host.procedures", "replay"), "allan": ("host.procedures", "allan"),
+            "status": ("host.procedures", "status"), "load": ("host.procedures", "load"),
+            "sim-board": ("sim.server", "serve")}
+
+
+def _log_handler(verbosity):
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"{PROG}: %(levelname)s %(name)s: %(message)s"))
+    level = logging.WARNING if verbosity <= 0 else logging.INFO if verbosity == 1 else logging.DEBUG
+    handler.setLevel(level)
+    root = logging.getLogger()
+    old = root.level
+    root.addHandler(handler)
+    root.setLevel(min(level, old or logging.WARNING))
+    return handler, old
+
+
+def _report_error(command, exc, code, as_json):
+    hint = getattr(exc, "hint", "")
+    print(f"{PROG}: error: {exc}", file=sys.stderr)
+    if hint:
+        print(f"hint: {hint}", file=sys.stderr)
+    if as_json:
+        print(output.dumps(output.error_json(command, exc, code)))
+
+
+def main(argv=None):
+    """Run ``nf-host`` with ``argv`` (default sys.argv[1:]); returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
+        _validate(args)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_USAGE)
+    from .errors import NfError, EXIT_INTERNAL
+
+    as_json = bool(getattr(args, "json", False))
+    progress = Progress(enabled=False) if as_json else Progress()
+    handler, old_level = _log_handler(args.verbose)
+    try:
+        try:
+            fn = _target(*_TARGETS[args.command], args.command)
+            result = fn(**_kwargs(args, progress))
+        finally:
+            progress.close()
+        if as_json:
+            if args.command != "sim-board":
+                print(output.dumps(output.to_json(args.command, result)))
+        else:
+            text = output.format_result(args.command, result)
+            if text:
+                print(text)
+        return 0
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        if as_json:
+            print(output.dumps({"command": args.command, "ok": False,
+                                "error": {"type": "KeyboardInterrupt", "message": "interrupted",
+                                          "hint": "", "exit_code": EXIT_INTERRUPTED}}))
+        return EXIT_INTERRUPTED
+    except NfError as exc:
+        _report_error(args.command, exc, exc.exit_code, as_json)
+        if args.verbose >= 2:
+            traceback.print_exc(file=sys.stderr)
+        return exc.exit_code
+    except Exception as exc:        # a bug: show everything
+        traceback.print_exc(file=sys.stderr)
+        print(f"{PROG}: internal error (a bug, please report it with the output above)", file=sys.stderr)
+        if as_json:
+            print(output.dumps(output.error_json(args.command, exc, EXIT_INTERNAL)))
+        return EXIT_INTERNAL
+    finally:
+        logging.getLogger().removeHandler(handler)
+        logging.getLogger().setLevel(old_level)
