@@ -19,8 +19,10 @@ UDEV_RULE_PATH = "host/udev/60-north-finder.rules"
 
 
 class NfError(Exception):
-    """Base of the host's errors. ``exit_code`` is the process exit status for this kind of
-    failure, ``hint`` says what the user can do about it (class default, or given per error)."""
+    """Base of the host's errors (raised as such: an internal error).
+
+    ``exit_code`` is the process exit status for this kind of failure, ``hint`` says what the
+    user can do about it (class default, or given per error)."""
     exit_code = EXIT_INTERNAL
     hint = ""
 
@@ -63,8 +65,9 @@ class ProtocolMismatch(NfError):
 
 
 class CommandRejected(ProtocolMismatch):
-    """The board rejected a command (ERROR response): host and board disagree on the protocol
-    or the register map."""
+    """The board rejected a command (an ERROR response to a READ, WRITE or STREAM).
+
+    Host and board disagree on the protocol or the register map."""
 
 
 class GatewareMismatch(NfError):
@@ -86,7 +89,9 @@ class LinkTimeout(LinkLost):
 
 
 class DeviceFault(NfError):
-    """The board reported a fault. ``status`` holds the FaultBit bits (or 0 if unknown)."""
+    """The board reported a fault.
+
+    ``status`` holds the FaultBit bits (or 0 if unknown)."""
     exit_code = 8
     hint = "check the e-stop, the motor drives and the wiring; clear the fault and run again"
 
