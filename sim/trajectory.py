@@ -1,0 +1,373 @@
+"""Closed-form state of the instrument emulator (:mod:`hdl.emulator`, ``docs/twin.md`` §1).
+
+Every quantity is an exact Python integer at any tick, without stepping tick by tick. Inputs are
+given as the tick (cycle) in which the emulator sees them, in increasing tick order; the state
+they change is the one from the next tick on, exactly as in the gateware:
+
+- :class:`TableTrajectory` — ``set_drive(tick, en, dir)`` (the instrument's ``bias_en`` /
+  ``bias_dir`` as seen in cycle ``tick``); ``theta``, ``omega``, ``bias_position``.
+- :class:`RlgTrajectory` — ``set_rate(tick, r)`` (``rlg_rate`` from cycle ``tick`` on);
+  ``phi``, ``rho``, ``position``.
+- :class:`PlatformTrajectory` — ``add_step(tick, up)`` (a counted rising edge of ``plat_step`` in
+  cycle ``tick``; the encoder moves at ``tick + 1``); ``pi``, ``position``.
+
+Table and RLG values are piecewise "affine-rate" sequences: on a segment starting at tick
+``ta``, ``x[ta + n] = x0 + n*v0 + a*n*(n-1)/2``. Crossing searches (:meth:`first_crossing`,
+:meth:`last_crossing`) find, segment by segment and within each segment on the monotone spans,
+the first / last tick at which the value passes a boundary of an arithmetic set
+``base + j*period``: O(log) per segment visited, and correct across reversals (where the value is
+not monotonic, each monotone span is searched on its own).
+
+Valid stimulus (what the acquisition core's glitch filters need; :mod:`sim.fast_core` relies on
+it): successive position changes of each encoder at least ``hold`` ticks apart, i.e.
+
+- bias table: ``omega_max <= 2**(64 - bias_cpr_log2) // bias_hold``
+  (:meth:`hdl.emulator.EmulatorParams.max_omega`);
+- RLG: ``|omega*rlg_cpr + r| <= (2**64 - |quad_skew|) // rlg_hold`` at every tick
+  (:meth:`~hdl.emulator.EmulatorParams.max_rlg_rate`);
+- platform: ``plat_step_inc <= 2**32`` and counted step edges at least ``plat_hold`` ticks apart;
+- no position change in ticks ``0 .. startup_cycles + max hold`` (the core's start-up).
+
+Near a turning point (rate changing sign) two changes may come closer than that; the fast core
+resolves those exactly.
+"""
+
+from bisect import bisect_right, bisect_left
+from itertools import accumulate
+
+from hdl.emulator import ONE, PLAT_ONE
+
+__all__ = ["TableTrajectory", "RlgTrajectory", "PlatformTrajectory", "Crossing"]
+
+
+def _val(x0, v0, a, n):
+    return x0 + n * v0 + a * (n * (n - 1) // 2)
+
+
+def _split(v0, a, n0, n1):
+    """Steps ``n0..n1-1`` (rate ``v0 + a*n``) as monotone spans ``(n_start, n_end, up)``:
+    ``up`` spans have rates >= 0, the others < 0. At most two spans (the rate is affine)."""
+    if n1 <= n0:
+        return []
+    up0 = v0 + a * n0 >= 0
+    nz = None
+    if a > 0 and not up0:
+        nz = -(v0 // a)                 # first n with v0 + a*n >= 0
+    elif a < 0 and up0:
+        nz = v0 // (-a) + 1             # first n with v0 + a*n < 0
+    if nz is None or nz >= n1:
+        return [(n0, n1, up0)]
+    return [(n0, nz, up0), (nz, n1, not up0)]
+
+
+def _reach(x0, v0, a, lo, hi, bound, up):
+    """Smallest ``n`` in ``(lo, hi]`` with ``x(n) >= bound`` (``up``) / ``x(n) < bound`` on a
+    monotone span where ``lo`` fails and ``hi`` satisfies the condition."""
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        x = _val(x0, v0, a, mid)
+        if (x >= bound) if up else (x < bound):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+class Crossing(tuple):
+    """``(tick, up, value)``: at ``tick`` the value passed boundary ``value`` (from ``tick - 1``),
+    upwards (``x[tick-1] < value <= x[tick]``) or downwards (``x[tick-1] >= value > x[tick]``)."""
+    __slots__ = ()
+
+    def __new__(cls, tick, up, value):
+        return super().__new__(cls, (tick, up, value))
+
+    tick = property(lambda self: self[0])
+    up = property(lambda self: self[1])
+    value = property(lambda self: self[2])
+
+
+class _AffineRate:
+    """Crossing searches over :meth:`segment` (implemented by the subclasses)."""
+
+    def segment(self, t):
+        """``(ta, tb, x0, v0, a)`` of the segment holding the step from tick ``t`` to ``t + 1``
+        (``ta <= t < tb``; ``tb`` None when open-ended)."""
+        raise NotImplementedError
+
+    def value(self, t):
+        ta, _, x0, v0, a = self.segment(t)
+        return _val(x0, v0, a, t - ta)
+
+    def rate(self, t):
+        """``x[t + 1] - x[t]``."""
+        ta, _, _, v0, a = self.segment(t)
+        return v0 + a * (t - ta)
+
+    def first_crossing(self, t0, t_limit, base, period):
+        """First :class:`Crossing` at a tick in ``[t0, t_limit)`` of the boundaries
+        ``base + j*period`` (any integer j), or None. ``t0 >= 1``."""
+        if t0 < 1:
+            raise ValueError("crossings start at tick 1")
+        s = t0 - 1
+        while s < t_limit - 1:
+            ta, tb, x0, v0, a = self.segment(s)
+            s_end = t_limit - 1 if tb is None else min(tb, t_limit - 1)
+            for na, nb, up in _split(v0, a, s - ta, s_end - ta):
+                xa, xb = _val(x0, v0, a, na), _val(x0, v0, a, nb)
+                if up:
+                    bound = base + ((xa - base) // period + 1) * period       # smallest > xa
+                    if bound <= xb:
+                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, True), True, bound)
+                else:
+                    bound = base + ((xa - base) // period) * period           # largest <= xa
+                    if bound > xb:
+                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, False), False, bound)
+            s = s_end
+        return None
+
+    def last_crossing(self, t_end, t_min, base, period):
+        """Last :class:`Crossing` at a tick in ``[t_min, t_end)`` of the boundaries
+        ``base + j*period``, or None. ``t_min >= 1``."""
+        if t_min < 1:
+            raise ValueError("crossings start at tick 1")
+        s_hi = t_end - 1                 # steps t_min-1 .. t_end-2
+        while s_hi > t_min - 1:
+            ta, tb, x0, v0, a = self.segment(s_hi - 1)
+            s_lo = max(ta, t_min - 1)
+            for na, nb, up in reversed(_split(v0, a, s_lo - ta, s_hi - ta)):
+                xa, xb = _val(x0, v0, a, na), _val(x0, v0, a, nb)
+                if up:
+                    bound = base + ((xb - base) // period) * period           # largest <= xb
+                    if bound > xa:
+                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, True), True, bound)
+                else:
+                    bound = base + ((xb - base) // period + 1) * period       # smallest > xb
+                    if bound <= xa:
+                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, False), False, bound)
+            s_hi = s_lo
+        return None
+
+
+class TableTrajectory(_AffineRate):
+    """Bias-table angle ``theta`` (2^-64 rev) and velocity ``omega`` (2^-64 rev/tick) under the
+    drive changes given by :meth:`set_drive`; the emulator parameters are ``params``
+    (:class:`hdl.emulator.EmulatorParams`)."""
+
+    def __init__(self, params):
+        self.params = params
+        self._ts = [0]                  # segment starts
+        self._x0 = [params.theta0]      # theta at the start
+        self._v0 = [0]                  # omega at the start
+        self._a = [0]                   # omega change per tick within the segment
+        self._last_drive = 0
+        self.drive = (0, 0)
+
+    def target(self, en, direction):
+        return (self.params.omega_max if direction else -self.params.omega_max) if en else 0
+
+    def set_drive(self, tick, en, direction):
+        """``bias_en``, ``bias_dir`` = ``en``, ``direction`` from cycle ``tick`` on (ticks in
+        increasing order; a later call for the same tick replaces the earlier)."""
+        if tick < self._last_drive:
+            raise ValueError(f"drive change at {tick} before the last one ({self._last_drive})")
+        self._last_drive = tick
+        self.drive = (int(bool(en)), int(bool(direction)))
+        target = self.target(en, direction)
+        theta, omega = self.theta(tick), self.omega(tick)
+        i = bisect_left(self._ts, tick)
+        del self._ts[i:], self._x0[i:], self._v0[i:], self._a[i:]
+        d = target - omega
+        if d == 0:
+            self._append(tick, theta, omega, 0)
+            return
+        alpha = self.params.alpha
+        sign = 1 if d > 0 else -1
+        n = -(-abs(d) // alpha)              # ticks until omega reaches the target
+        self._append(tick, theta, omega, sign * alpha)
+        self._append(tick + n, _val(theta, omega, sign * alpha, n), target, 0)
+
+    def _append(self, t, x0, v0, a):
+        self._ts.append(t)
+        self._x0.append(x0)
+        self._v0.append(v0)
+        self._a.append(a)
+
+    def segment(self, t):
+        i = bisect_right(self._ts, t) - 1
+        tb = self._ts[i + 1] if i + 1 < len(self._ts) else None
+        return self._ts[i], tb, self._x0[i], self._v0[i], self._a[i]
+
+    def theta(self, t):
+        """Table angle at tick ``t``, 2^-64 rev (unbounded)."""
+        return self.value(t)
+
+    def omega(self, t):
+        """Table velocity at tick ``t``, 2^-64 rev per tick: ``theta(t+1) - theta(t)``."""
+        return self.rate(t)
+
+    def bias_position(self, t):
+        """Bias-encoder position at tick ``t``, counts (unbounded)."""
+        return self.params.bias_position(self.value(t))
+
+    def pins(self, t):
+        """(A, B, Z) of the bias encoder at tick ``t``."""
+        return self.params.bias_pins(self.value(t))
+
+    def next_bias_crossing(self, t0, t_limit, pos, period=None):
+        """First tick in ``[t0, t_limit)`` at which the bias position crosses the boundary
+        between ``pos - 1`` and ``pos`` (or one ``j*period`` counts from it): ``(tick, up)`` or
+        None."""
+        d = self.params.bias_count
+        c = self.first_crossing(t0, t_limit, pos * d, (period or 1 << 80) * d)
+        return None if c is None else (c.tick, c.up)
+
+    def next_bias_change(self, t0, t_limit):
+        """First tick in ``[t0, t_limit)`` at which the bias position changes: ``(tick, up)``."""
+        return self.next_bias_crossing(t0, t_limit, 0, 1)
+
+
+class RlgTrajectory(_AffineRate):
+    """RLG ``rho = theta * rlg_cpr + phi`` (2^-64 count) of table ``table`` and the input-rate
+    schedule given by :meth:`set_rate`."""
+
+    def __init__(self, params, table):
+        self.params = params
+        self.table = table
+        self._ts = [0]                  # rate segment starts
+        self._phi = [params.phi0]       # phi at the start
+        self._r = [0]                   # rate in the segment
+        self._last_set = 0
+
+    def set_rate(self, tick, r):
+        """``rlg_rate`` = ``r`` (2^-64 count per tick) from cycle ``tick`` on (ticks in
+        increasing order)."""
+        if tick < self._last_set:
+            raise ValueError(f"rate change at {tick} before the last one ({self._last_set})")
+        self._last_set = tick
+        last = self._ts[-1]
+        r = int(r)
+        if tick == last:
+            if len(self._ts) > 1 and self._r[-2] == r:
+                self._ts.pop(), self._phi.pop(), self._r.pop()
+            else:
+                self._r[-1] = r
+            return
+        if r == self._r[-1]:
+            return
+        self._phi.append(self._phi[-1] + self._r[-1] * (tick - last))
+        self._ts.append(tick)
+        self._r.append(r)
+
+    @property
+    def segments(self):
+        """Number of rate segments."""
+        return len(self._ts)
+
+    def phi(self, t):
+        """Input angle at tick ``t``, 2^-64 count."""
+        k = bisect_right(self._ts, t) - 1
+        return self._phi[k] + self._r[k] * (t - self._ts[k])
+
+    def input_rate(self, t):
+        """``rlg_rate`` at tick ``t``."""
+        return self._r[bisect_right(self._ts, t) - 1]
+
+    def segment(self, t):
+        cpr = self.params.rlg_cpr
+        ta_t, tb_t, x0, v0, a = self.table.segment(t)
+        k = bisect_right(self._ts, t) - 1
+        ta_r = self._ts[k]
+        tb_r = self._ts[k + 1] if k + 1 < len(self._ts) else None
+        ta = max(ta_t, ta_r)
+        tb = tb_t if tb_r is None else tb_r if tb_t is None else min(tb_t, tb_r)
+        n = ta - ta_t
+        theta = _val(x0, v0, a, n)
+        omega = v0 + a * n
+        phi = self._phi[k] + self._r[k] * (ta - ta_r)
+        return ta, tb, theta * cpr + phi, omega * cpr + self._r[k], a * cpr
+
+    def rho(self, t):
+        """RLG angle at tick ``t``, 2^-64 count."""
+        return self.table.theta(t) * self.params.rlg_cpr + self.phi(t)
+
+    def total_rate(self, t):
+        """``rho(t+1) - rho(t)``: table share plus input rate."""
+        return self.table.omega(t) * self.params.rlg_cpr + self.input_rate(t)
+
+    def position(self, t):
+        """RLG position at tick ``t``, counts (unbounded)."""
+        return self.params.rlg_position(self.rho(t))
+
+    def pins(self, t):
+        return self.params.rlg_pins(self.rho(t))
+
+    def last_ref_crossing(self, t_end, t_min=1):
+        """Last crossing of a reference boundary (between positions ``4j`` and ``4j + 1``) at a
+        tick in ``[t_min, t_end)``: ``(tick, up, 4j + 1)`` or None."""
+        base = ONE + self.params.quad_skew
+        c = self.last_crossing(t_end, t_min, base, 4 * ONE)
+        return None if c is None else (c.tick, c.up, (c.value - base) // ONE + 1)
+
+    def next_ref_crossing(self, t0, t_limit):
+        """First reference-boundary crossing in ``[t0, t_limit)``: ``(tick, up, 4j + 1)``."""
+        base = ONE + self.params.quad_skew
+        c = self.first_crossing(t0, t_limit, base, 4 * ONE)
+        return None if c is None else (c.tick, c.up, (c.value - base) // ONE + 1)
+
+
+class PlatformTrajectory:
+    """Platform angle ``pi`` (2^-32 count) from counted step pulses."""
+
+    def __init__(self, params):
+        self.params = params
+        self._ticks = []                # cycles of the counted rising edges
+        self._pi = []                   # pi after each step
+        self.index_entries = []         # ticks at which the position enters the index state
+
+    def add_step(self, tick, up):
+        """A counted step (rising ``plat_step`` with ``plat_en``, not stalled) seen in cycle
+        ``tick``, ``up`` = ``plat_dir``; the encoder moves at ``tick + 1``."""
+        self.add_steps([tick], [up])
+
+    def add_steps(self, ticks, ups):
+        """Several steps at once (ticks strictly increasing, after every earlier step)."""
+        ticks = [int(t) for t in ticks]
+        if not ticks:
+            return
+        prev = self._ticks[-1] if self._ticks else -1
+        if ticks[0] <= prev or any(b <= a for a, b in zip(ticks, ticks[1:])):
+            raise ValueError("step ticks must increase strictly")
+        inc = self.params.plat_step_inc
+        start = self._pi[-1] if self._pi else self.params.pi0
+        pis = list(accumulate((inc if u else -inc for u in ups), initial=start))
+        p = self.params
+        mask, idx = (1 << p.plat_cpr_log2) - 1, p.plat_index_pos
+        old = start >> 32
+        for tick, pi in zip(ticks, pis[1:]):
+            new = pi >> 32
+            if new != old and new & mask == idx:
+                self.index_entries.append(tick + 1)
+            old = new
+        self._ticks.extend(ticks)
+        self._pi.extend(pis[1:])
+
+    @property
+    def steps(self):
+        return len(self._ticks)
+
+    def pi(self, t):
+        """Platform angle at tick ``t``, 2^-32 count."""
+        i = bisect_left(self._ticks, t)        # steps seen before cycle t
+        return self._pi[i - 1] if i else self.params.pi0
+
+    def position(self, t):
+        """Platform-encoder position at tick ``t``, counts (unbounded)."""
+        return self.pi(t) >> 32
+
+    def pins(self, t):
+        return self.params.plat_pins(self.pi(t))
+
+    def first_index_entry(self, t0):
+        """First tick >= ``t0`` at which the position enters the index state, or None."""
+        i = bisect_left(self.index_entries, t0)
+        return self.index_entries[i] if i < len(self.index_entries) else None

@@ -1,0 +1,224 @@
+"""sim.trajectory against brute-force stepping of the docs/twin.md §1 recurrences, tick by tick."""
+
+import random
+
+import pytest
+
+from hdl.emulator import EmulatorParams, ONE
+from sim.stimulus import channel_levels
+from sim.trajectory import TableTrajectory, RlgTrajectory, PlatformTrajectory
+
+N = 2500
+
+
+def random_params(rng, **kw):
+    k = rng.randint(2, 6)
+    omega_max = (ONE >> k) // rng.randint(3, 9)
+    # at most about half an RLG count per tick from the table (the searches' tests assume
+    # at most one boundary per tick)
+    base = dict(
+        rlg_cpr=rng.randint(0, (ONE // 3) // omega_max), bias_cpr_log2=k, bias_index_pos=rng.randrange(1 << k),
+        omega_max=omega_max, alpha=max(1, omega_max // rng.randint(1, 60) + rng.randint(-3, 3)),
+        plat_step_inc=rng.randint(1, 1 << 32), plat_cpr_log2=rng.randint(2, 5),
+        quad_skew=rng.randint(-(1 << 62), 1 << 62), theta0=rng.randint(-ONE * 3, ONE * 3),
+        phi0=rng.randint(-ONE * 50, ONE * 50), pi0=rng.randint(-(1 << 40), 1 << 40))
+    base.update(kw)
+    base["plat_index_pos"] = rng.randrange(1 << base["plat_cpr_log2"])
+    return EmulatorParams(**base)
+
+
+def random_drive(rng, n, changes):
+    """Drive changes ``[(tick, en, dir)]``, including same-tick replacements."""
+    ticks = sorted(rng.randrange(n) for _ in range(changes))
+    out = [(t, rng.random() < 0.8, rng.random() < 0.5) for t in ticks]
+    if out:
+        t = out[len(out) // 2][0]
+        out.insert(len(out) // 2 + 1, (t, True, rng.random() < 0.5))
+    return out
+
+
+def brute_table(p, drive, n):
+    """theta[0..n], omega[0..n] by the recurrence."""
+    theta, omega = [p.theta0], [0]
+    en = d = 0
+    changes = {}
+    for t, e, dr in drive:
+        changes[t] = (e, dr)
+    for t in range(n):
+        if t in changes:
+            en, d = changes[t]
+        target = (p.omega_max if d else -p.omega_max) if en else 0
+        w = omega[-1]
+        theta.append(theta[-1] + w)
+        omega.append(w + max(-p.alpha, min(p.alpha, target - w)))
+    return theta, omega
+
+
+def brute_rho(p, omega, rates, n):
+    rho, phi = [p.rho0], [p.phi0]
+    r = 0
+    changes = dict(rates)
+    for t in range(n):
+        r = changes.get(t, r)
+        rho.append(rho[-1] + omega[t] * p.rlg_cpr + r)
+        phi.append(phi[-1] + r)
+    return rho, phi
+
+
+def rlg_position_by_boundaries(p, rho):
+    """Largest n with boundary(n) <= rho, boundaries n*2^64 (+ skew when n is odd)."""
+    n = rho // ONE + 1
+    while p.rlg_boundary(n) > rho:
+        n -= 1
+    return n
+
+
+def make(seed, *, drive_changes=8, rate_changes=40):
+    rng = random.Random(seed)
+    p = random_params(rng)
+    drive = random_drive(rng, N, drive_changes)
+    table = TableTrajectory(p)
+    for t, e, d in drive:
+        table.set_drive(t, e, d)
+    rate_ticks = sorted(set(rng.randrange(N) for _ in range(rate_changes)))
+    lim = ONE // 4
+    rates = [(t, rng.choice([0, rng.randint(-lim, lim), rng.randint(-1000, 1000)])) for t in rate_ticks]
+    rlg = RlgTrajectory(p, table)
+    for t, r in rates:
+        rlg.set_rate(t, r)
+    theta, omega = brute_table(p, drive, N + 1)
+    rho, phi = brute_rho(p, omega, rates, N + 1)
+    return rng, p, table, rlg, theta, omega, rho, phi
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_table_and_rlg_every_tick(seed):
+    _, p, table, rlg, theta, omega, rho, phi = make(seed)
+    k = p.bias_cpr_log2
+    for t in range(N):
+        assert table.theta(t) == theta[t], t
+        assert table.omega(t) == omega[t], t
+        assert rlg.rho(t) == rho[t], t
+        assert rlg.phi(t) == phi[t], t
+        assert table.bias_position(t) == theta[t] * (1 << k) // ONE
+        pos = rlg_position_by_boundaries(p, rho[t])
+        assert rlg.position(t) == pos
+        assert rlg.pins(t) == channel_levels(pos)
+        bpos = table.bias_position(t)
+        assert table.pins(t) == (*channel_levels(bpos), int(bpos % (1 << k) == p.bias_index_pos))
+    # the scenario had reversals, stops and both table directions
+    assert min(omega) < 0 < max(omega) or p.omega_max == 0
+
+
+def brute_crossings(xs, base, period, t0, t1):
+    out = []
+    for t in range(t0, t1):
+        a, b = xs[t - 1], xs[t]
+        ja, jb = (a - base) // period, (b - base) // period     # boundaries <= value
+        if jb > ja:
+            assert jb == ja + 1
+            out.append((t, True, base + jb * period))
+        elif jb < ja:
+            assert jb == ja - 1
+            out.append((t, False, base + ja * period))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_crossing_searches(seed):
+    rng, p, table, rlg, theta, omega, rho, phi = make(seed + 100)
+    cases = [(table, theta, ONE >> p.bias_cpr_log2), (rlg, rho, ONE)]
+    checked = 0
+    for obj, xs, unit in cases:
+        for _ in range(60):
+            period = unit * rng.randint(1, 6)
+            base = rng.randint(-period * 3, period * 3)
+            t0 = rng.randint(1, N - 2)
+            t1 = rng.randint(t0, N)
+            expect = brute_crossings(xs, base, period, t0, t1)
+            first = obj.first_crossing(t0, t1, base, period)
+            last = obj.last_crossing(t1, t0, base, period)
+            assert first == (expect[0] if expect else None), (t0, t1)
+            assert last == (expect[-1] if expect else None), (t0, t1)
+            checked += len(expect)
+    assert checked > 100
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_named_searches(seed):
+    rng, p, table, rlg, theta, omega, rho, phi = make(seed + 200)
+    k = p.bias_cpr_log2
+    bpos = [x * (1 << k) // ONE for x in theta]
+    rpos = [rlg_position_by_boundaries(p, x) for x in rho]
+    for _ in range(40):
+        t0, t1 = sorted(rng.randint(1, N) for _ in range(2))
+        target = rng.randint(min(bpos), max(bpos) + 1)
+        exp = next(((t, bpos[t] > bpos[t - 1]) for t in range(t0, t1)
+                    if (bpos[t - 1] >= target) != (bpos[t] >= target)), None)
+        assert table.next_bias_crossing(t0, t1, target) == exp
+        exp = next(((t, bpos[t] > bpos[t - 1]) for t in range(t0, t1) if bpos[t] != bpos[t - 1]),
+                   None)
+        assert table.next_bias_change(t0, t1) == exp
+        refs = [(t, rpos[t] > rpos[t - 1], max(rpos[t], rpos[t - 1])) for t in range(t0, t1)
+                if {rpos[t] % 4, rpos[t - 1] % 4} == {0, 1} and rpos[t] != rpos[t - 1]]
+        assert rlg.last_ref_crossing(t1, t0) == (refs[-1] if refs else None)
+        assert rlg.next_ref_crossing(t0, t1) == (refs[0] if refs else None)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_platform(seed):
+    rng = random.Random(seed + 300)
+    p = random_params(rng, plat_step_inc=rng.choice([1 << 32, rng.randint(1 << 29, 1 << 32)]))
+    # pin-level inputs: plat_step pulses, plat_en, plat_stall and plat_dir levels per tick
+    step = [0] * N
+    t = 5
+    while t < N - 10:
+        w = rng.randint(1, 4)
+        step[t:t + w] = [1] * w
+        t += w + rng.randint(1, 6)
+    en = [int(rng.random() < 0.9) for _ in range(N)]
+    stall = [int(rng.random() < 0.05) for _ in range(N)]
+    dirs, d = [], 1
+    for _ in range(N):
+        d ^= rng.random() < 0.03
+        dirs.append(d)
+    pi, prev = [p.pi0], 0
+    counted = []
+    for t in range(N):
+        rise = step[t] and not prev
+        prev = step[t]
+        if rise and en[t] and not stall[t]:
+            counted.append((t, dirs[t]))
+            pi.append(pi[-1] + (p.plat_step_inc if dirs[t] else -p.plat_step_inc))
+        else:
+            pi.append(pi[-1])
+    plat = PlatformTrajectory(p)
+    half = len(counted) // 2
+    for tk, up in counted[:half]:
+        plat.add_step(tk, up)
+    plat.add_steps([c[0] for c in counted[half:]], [c[1] for c in counted[half:]])
+    mask = (1 << p.plat_cpr_log2) - 1
+    pos = [x >> 32 for x in pi]
+    for t in range(N):
+        assert plat.pi(t) == pi[t]
+        assert plat.position(t) == pos[t]
+        assert plat.pins(t) == (*channel_levels(pos[t]), int(pos[t] & mask == p.plat_index_pos))
+    entries = [t for t in range(1, N) if pos[t] != pos[t - 1] and pos[t] & mask == p.plat_index_pos]
+    assert plat.index_entries == entries
+    for t0 in (0, N // 3, N // 2):
+        assert plat.first_index_entry(t0) == next((e for e in entries if e >= t0), None)
+    assert len(set(pos)) > 3
+
+
+def test_set_drive_and_rate_order():
+    p = EmulatorParams(omega_max=1 << 50, alpha=1 << 45, rlg_cpr=3, bias_cpr_log2=8)
+    table = TableTrajectory(p)
+    table.set_drive(10, 1, 1)
+    with pytest.raises(ValueError):
+        table.set_drive(9, 0, 0)
+    rlg = RlgTrajectory(p, table)
+    rlg.set_rate(5, 7)
+    rlg.set_rate(5, 0)            # back to the previous value: the segment disappears
+    assert rlg.segments == 1
+    with pytest.raises(ValueError):
+        rlg.set_rate(4, 1)
