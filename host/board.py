@@ -286,9 +286,9 @@ class Board:
             st = self.platform_state()
             if st["fault"]:
                 self.link.take_faults()
-                raise PlatformFault(f"platform fault, cause bits {st['cause']:#x} "
-                                    f"(1 timeout, 2 not following, 4 e-stop, 8 drive)",
-                                    status=self.read_reg("FAULT_STATUS"))
+                status = self.read_reg("FAULT_STATUS") | FaultBit.PLAT_FAULT
+                raise fault_error(status, f"platform cause bits {st['cause']:#x}: 1 timeout, "
+                                          "2 not following, 4 e-stop, 8 drive fault")
             return st["settled"]
         self._wait_for(settled, timeout, "the platform to settle", PlatformFault)
         return self.read_reg("PLAT_COUNT")
