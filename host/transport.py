@@ -108,10 +108,15 @@ class SerialTransport(Transport):
             raise _link_error(exc, self.url, "read") from exc
 
     def close(self):
+        # pyserial's socket:// skips closing its socket when shutdown() fails (a dead
+        # connection), so close that socket here as well
+        sock = getattr(self.port, "_socket", None) if self.kind == "socket" else None
         try:
             self.port.close()
         except Exception:                            # closing a dead port must not mask the cause
             pass
+        if sock is not None:
+            sock.close()
 
 
 def _errno_of(exc):
