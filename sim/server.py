@@ -147,12 +147,28 @@ class BoardServer:
                 select.select([client], [], [], 0.002)   # nothing either way: wait for the client
 
 
-def serve(device_factory, host, port, *, on_ready=None):
+def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready=None,
+          progress=None, **board_options):
     """Serve ``device_factory()``'s device on ``host:port`` (loopback only) until interrupted.
-    ``on_ready(url)`` is called once listening (e.g. to print the URL)."""
+    ``on_ready(url)`` (or ``ready(url)``) is called once listening, e.g. to print the URL.
+
+    Without a ``device_factory`` the device is ``sim.board.board_from_options(**board_options)``
+    (the twin's board built from the CLI's preset, seed, settings, latitude, heading options);
+    ``progress`` is accepted for the CLI's calling convention and not used."""
+    if device_factory is None:
+        try:
+            from sim.board import board_from_options
+        except ImportError as exc:
+            raise NotImplementedError("sim.board.board_from_options(**options) is needed to build "
+                                      "the simulated board from CLI options") from exc
+        def device_factory():
+            return board_from_options(**board_options)
+    elif board_options:
+        raise TypeError(f"unexpected options with a device_factory: {sorted(board_options)}")
     server = BoardServer(device_factory, host, port)
-    if on_ready is not None:
-        on_ready(server.url)
+    for callback in (on_ready, ready):
+        if callback is not None:
+            callback(server.url)
     try:
         server.serve_forever()
     except KeyboardInterrupt:

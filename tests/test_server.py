@@ -109,3 +109,33 @@ def test_server_passes_bytes_unchanged(server):
         while len(got) < len(want):
             got += s.recv(4096)
     assert got == want
+
+
+def test_serve_until_interrupted():
+    """serve() blocks, calls on_ready with the URL, and ends quietly on KeyboardInterrupt."""
+    import threading
+    urls, threads = [], []
+    done = threading.Event()
+
+    class Interrupting(FakeBoard):
+        def read(self, size):
+            if done.is_set():
+                raise KeyboardInterrupt
+            return super().read(size)
+
+    def client(url):
+        urls.append(url)
+
+        def run():
+            board = open_board(url)
+            assert board.read_reg("MAGIC") == MAGIC
+            done.set()
+            board.link.transport.write(b"\x7e")          # wake the server's loop
+            board.close()
+        threads.append(threading.Thread(target=run, daemon=True))
+        threads[-1].start()
+
+    from sim.server import serve
+    serve(Interrupting, "127.0.0.1", 0, on_ready=client)
+    threads[0].join(timeout=5)
+    assert done.is_set() and urls[0].startswith("socket://127.0.0.1:")
