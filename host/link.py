@@ -10,7 +10,7 @@ flag) and counted.
 
 Timeouts: on a real transport ``timeout`` seconds of wall time; on a simulated one (the board
 model runs inside ``read()``, so wall time says nothing) ``sim_reads`` reads in a row that bring
-nothing.
+nothing, or ``16 * sim_reads`` reads without the response (a board streaming records).
 
 The trace hook, ``trace(direction, frame)``, sees every good frame (direction ``"tx"`` or
 ``"rx"``) and every dropped one (``"bad"``, with a reason string instead of a frame): use
@@ -137,8 +137,9 @@ class Link:
     def _wait(self, tag, rtype, timeout):
         timeout = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + timeout
-        empty = 0
+        empty = reads = 0
         while True:
+            reads += 1
             for frame in self._receive():
                 if frame.type is FrameType.ERROR or frame.type == rtype:
                     if frame.tag != tag:
@@ -155,7 +156,8 @@ class Link:
             else:
                 empty += 1
             if self.transport.simulated:
-                if empty >= self.sim_reads:
+                # nothing for sim_reads reads, or a board that keeps streaming records
+                if empty >= self.sim_reads or reads >= 16 * self.sim_reads:
                     return None
             elif time.monotonic() >= deadline:
                 return None

@@ -202,3 +202,14 @@ def test_trace_hook_sees_frames_and_drops():
     kinds = [d for d, _ in events]
     assert kinds == ["tx", "bad", "rx"]
     assert events[0][1].type is FrameType.READ and events[2][1].type is FrameType.READ_DATA
+
+
+def test_lost_answer_while_records_stream_still_times_out():
+    """A streaming simulated board never goes quiet: the lost answer must still be noticed."""
+    board = FakeBoard(rev_time=0.001, idle_limit=0.01)
+    link = link_to(board)
+    link.stream(True)
+    link.write(REGISTERS["COMMAND"].address, [int(Command.BIAS_START)], idempotent=False)
+    board.drop_responses = 1
+    assert link.read(0) == [MAGIC]
+    assert link.counters["retries"] == 1 and link.pending_records > 0
