@@ -24,6 +24,9 @@ __all__ = ["linear_recurrence", "ou_allan_variance", "flicker_terms", "AngleRand
 #: Allan-deviation floor of flicker rate noise per unit of bias instability, sqrt(2 ln 2 / pi).
 FLICKER_FLOOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 
+# Grid nodes of the flicker sum are drawn in blocks of this many.
+_NODE_BLOCK = 4096
+
 # Largest decay (in e-folds) within one block of linear_recurrence; exp(500) is far from overflow.
 _BLOCK_DECAY = 500.0
 
@@ -171,7 +174,8 @@ class FlickerRate:
         last_node = int(math.floor(times[-1] / self.grid)) + 1
         missing = last_node - (self._node0 + self._values.size - 1)
         if missing > 0:
-            self._extend(missing)
+            # Whole blocks of nodes, so that the draws do not depend on how time is split.
+            self._extend(-(-missing // _NODE_BLOCK) * _NODE_BLOCK)
         integral, _ = self._integral_and_rate(times)
         self.time = float(times[-1])
         # Drop nodes before the current time (keep the one at or before it).
