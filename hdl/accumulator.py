@@ -23,24 +23,32 @@ Widths (exact, no overflow for N <= N_MAX = 511, 32-bit counts, 48-bit k_fixed, 
 derived in :func:`_widths`): A signed(49), C and ``sum_a`` signed(58), D and ``sum_d``
 unsigned(73), ``start_a``/``end_a`` signed(66), ``start_d``/``end_d`` unsigned(81). The bound of
 the window sums is ``N(N+1)/2`` times the largest ``|A|`` (or ``d``), since ``|C_k| <= k max|A|``.
+The six sums are kept 96 bits wide (sign-extended), as the ACC_* registers show them.
 
-Pipeline (one register stage per arrow; no stage has more than one add, the widest the 64-bit
-duration difference):
-entry registers -> differences (32/64-bit), bias check, k term -> A (49-bit add) -> low 40 bits
-of C and D -> high bits of C and D, low 40 bits of the four window sums -> their high bits,
-``count``, ``flags``, ``done``. The low and high halves of every wide accumulator are updated in
-successive cycles with a registered carry, so the pipeline takes one sample per cycle.
+Implementation: the sums live in one 96-bit-wide memory (block RAM) of 8 words, one word per
+sum (:data:`SUM_NAMES` order) and one for the previous mark (``~t_mark``, ``~rlg_mark``). A
+sequencer works one sample at a time over a single 96-bit adder, in read / write steps of one
+cycle each: the previous mark (``d`` and the RLG difference), ``D``, ``start_d``, ``end_d``, then
+``C`` (two steps: the RLG term, the table's ``k`` term), ``start_a`` and ``end_a``; steps a
+sample does not need are skipped. Samples arrive about every 2 s, so the unit needs no more than
+one sample in :data:`LATENCY` cycles: one waits in an entry buffer while the previous one is
+worked on; a third that arrives while both are taken is dropped and sets ``overrun``.
+
+The sums are read through ``r_en``/``r_sel``/``r_data`` (96 bits, the cycle after ``r_en``),
+which has priority over the sequencer: a read delays the sequencer by a cycle, or by two when it
+hits the word being written (the write waits, so a read never sees a half-written word).
 """
 
-from amaranth import Module, Signal, Cat, Mux, signed, unsigned
-from amaranth.lib import data, wiring
+from amaranth import Module, Signal, Cat, Const, Mux, signed, unsigned
+from amaranth.lib import data, wiring, memory
 from amaranth.lib.wiring import In, Out
 
 from .params import TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH
 from .record import RECORD_LAYOUT
 
 __all__ = ["MovingAverageAccumulator", "ACC_FLAGS_LAYOUT", "ACC_FLAG_NAMES", "RECORD_FLAG_NAMES",
-           "FRAC_BITS", "N_WIDTH", "N_MAX", "K_WIDTH", "WIDTHS", "LATENCY"]
+           "FRAC_BITS", "N_WIDTH", "N_MAX", "K_WIDTH", "WIDTHS", "LATENCY", "SUM_NAMES",
+           "SUM_WIDTH"]
 
 #: Fractional bits of ``k_fixed`` and of every ``*_a`` sum.
 FRAC_BITS = 16
@@ -49,19 +57,25 @@ N_WIDTH = 9
 N_MAX = (1 << N_WIDTH) - 1
 #: Width of ``k_fixed`` (signed), RLG counts per bias revolution times 2**FRAC_BITS.
 K_WIDTH = 48
-#: Bits in the low half of every split accumulator.
-LO_BITS = 40
+#: The sums in ``r_sel`` order (that of the ACC_* registers); width of each as read, bits.
+SUM_NAMES = ("sum_a", "sum_d", "start_a", "end_a", "start_d", "end_d")
+SUM_WIDTH = 96
+#: Steps of the sequencer, in order (see the module doc).
+_STEPS = ("prev", "d", "start_d", "end_d", "c_rlg", "c_k", "start_a", "end_a")
 #: Cycles from a record's ``sample_valid`` strobe (cycle t) to the cycle (t + LATENCY) from which
-#: ``count``, the sums, ``flags`` and ``done`` include it.
-LATENCY = 6
+#: ``count``, the sums, ``flags`` and ``done`` include it, at most: the entry buffer, then a read
+#: and a write cycle per step, when the sequencer was idle and no ``r_en`` came in between
+#: (each ``r_en`` adds up to two cycles). Records at least LATENCY cycles apart never overrun.
+LATENCY = 1 + 2 * len(_STEPS)
 
 #: Record flags that make the sample a record closes suspect (``plat_moving`` also from the
 #: record that opens it).
 RECORD_FLAG_NAMES = ("lost", "rlg_err", "bias_err", "plat_err", "rlg_stale", "plat_moving", "first")
 #: Bits of ``flags``: the record flags above, ORed over the dwell's samples, then
-#: ``bias_delta`` (a sample's bias_delta is not 0, +bias_cpr or -bias_cpr) and ``params``
-#: (N or M out of range at ``start``: the dwell is empty and done at once).
-ACC_FLAG_NAMES = RECORD_FLAG_NAMES + ("bias_delta", "params")
+#: ``bias_delta`` (a sample's bias_delta is not 0, +bias_cpr or -bias_cpr), ``params``
+#: (N or M out of range at ``start``: the dwell is empty and done at once) and ``overrun`` (a
+#: record came while two were waiting and was dropped: the dwell's sums are not to be used).
+ACC_FLAG_NAMES = RECORD_FLAG_NAMES + ("bias_delta", "params", "overrun")
 ACC_FLAGS_LAYOUT = data.StructLayout({name: 1 for name in ACC_FLAG_NAMES})
 
 
@@ -91,36 +105,8 @@ def _widths(n_max=N_MAX):
 #: Shapes: ``a`` the increment A_i, ``c``/``d`` the cumulative sums (= ``sum_a``/``sum_d``),
 #: ``wa``/``wd`` the window sums (``start_a``, ``end_a`` / ``start_d``, ``end_d``).
 WIDTHS = _widths()
-
-
-class _SplitAcc:
-    """An accumulator kept as a low half (``LO_BITS``, unsigned) and a high half updated one
-    cycle later with the registered carry. The addend's halves arrive skewed the same way."""
-
-    def __init__(self, name, shape):
-        self.shape = shape
-        hi_width = shape.width - LO_BITS
-        self.lo = Signal(LO_BITS, name=f"{name}_lo")
-        self.hi = Signal(signed(hi_width) if shape.signed else unsigned(hi_width), name=f"{name}_hi")
-        self.carry = Signal(name=f"{name}_carry")
-
-    def add_lo(self, m, en, x_lo):
-        with m.If(en):
-            m.d.sync += Cat(self.lo, self.carry).eq(self.lo + x_lo)
-
-    def add_hi(self, m, en, x_hi):
-        with m.If(en):
-            m.d.sync += self.hi.eq(self.hi + x_hi + self.carry)
-
-    def clear(self):
-        # The carry needs no clearing: it is written with every low-half add and read only by
-        # the high-half add of the same addend in the next cycle.
-        return [self.lo.eq(0), self.hi.eq(0)]
-
-    @property
-    def value(self):
-        v = Cat(self.lo, self.hi)
-        return v.as_signed() if self.shape.signed else v
+assert max(shape.width for shape in WIDTHS.values()) <= SUM_WIDTH
+assert TIMEBASE_WIDTH + COUNT_WIDTH == SUM_WIDTH
 
 
 class MovingAverageAccumulator(wiring.Component):
@@ -129,9 +115,9 @@ class MovingAverageAccumulator(wiring.Component):
     Ports
     -----
     start : In(1)
-        Strobe: a new dwell begins. Clears every sum and every sample in flight, and samples
-        ``n``, ``m``, ``k_fixed`` and ``bias_cpr``. A record strobed in the same cycle is
-        dropped; the next one is mark 0.
+        Strobe: a new dwell begins. Clears every sum and every sample waiting or being worked
+        on, and samples ``n``, ``m``, ``k_fixed`` and ``bias_cpr``. A record strobed in the same
+        cycle is dropped; the next one is mark 0.
     n : In(9)
         Samples per dwell N, 1..511 (samples; N + 1 marks).
     m : In(9)
@@ -141,187 +127,224 @@ class MovingAverageAccumulator(wiring.Component):
     bias_cpr : In(24)
         Bias-encoder counts per revolution: a sample's ``bias_delta`` must be 0 or +/- this.
     sample_valid : In(1)
-        Strobe: ``record`` holds a record (one per mark crossing; up to one per cycle).
-        Records after the N-th sample are ignored until the next ``start``.
+        Strobe: ``record`` holds a record (one per mark crossing). Records after the N-th
+        sample are ignored until the next ``start``. At most two can wait (see ``overrun``).
     record : In(RECORD_LAYOUT)
         The record (``t_mark`` ticks, ``rlg_mark`` and ``bias_delta`` counts, flags).
+    r_en, r_sel : In(1), In(3)
+        Read strobe and the sum to read (index into :data:`SUM_NAMES`, 0..5).
+    r_data : Out(96)
+        The sum ``r_sel`` named in the previous cycle's ``r_en``, sign-extended to 96 bits:
+        ``sum_a`` = C_count = A_1 + ... + A_count (RLG counts x 2**16, eq. 9's numerator),
+        ``sum_d`` = D_count (ticks), ``start_a``/``end_a`` = sum_{k=0..M-1} C_k and
+        sum_{k=L..N} C_k, ``start_d``/``end_d`` the same sums of D_k. Holds until the next read.
     busy : Out(1)
         A dwell is running: from the cycle after ``start`` until ``done``.
     done : Out(1)
-        Sticky until the next ``start``: all N samples are in the sums (set LATENCY cycles after
-        the last one's strobe), or the parameters were out of range.
+        Sticky until the next ``start``: all N samples are in the sums, or the parameters were
+        out of range.
     count : Out(9)
         Samples in the sums so far (samples).
-    sum_a : Out(signed(58))
-        C_count = A_1 + ... + A_count: RLG counts times 2**16 (eq. 9's numerator).
-    sum_d : Out(unsigned(73))
-        D_count, ticks (eq. 9's denominator).
-    start_a, end_a : Out(signed(66))
-        sum_{k=0..M-1} C_k and sum_{k=L..N} C_k: RLG counts times 2**16.
-    start_d, end_d : Out(unsigned(81))
-        The same sums of D_k, ticks.
     flags : Out(ACC_FLAGS_LAYOUT)
         Sticky over the dwell, see :data:`ACC_FLAG_NAMES`.
 
-    While samples are in flight the low and high halves of a sum may differ by one sample;
-    every output is consistent from LATENCY cycles after the latest strobe, in particular
-    whenever ``done`` is high.
+    While a sample is being worked on the sums may disagree with each other (some include it,
+    some not yet); all of them, ``count`` and ``flags`` are consistent from LATENCY cycles after
+    the latest strobe (plus two per read in between), in particular whenever ``done`` is high.
     """
 
     def __init__(self):
-        w = WIDTHS
         super().__init__({
             "start": In(1), "n": In(N_WIDTH), "m": In(N_WIDTH),
             "k_fixed": In(signed(K_WIDTH)), "bias_cpr": In(PHASE_WIDTH),
             "sample_valid": In(1), "record": In(RECORD_LAYOUT),
+            "r_en": In(1), "r_sel": In(range(len(SUM_NAMES))), "r_data": Out(SUM_WIDTH),
             "busy": Out(1), "done": Out(1), "count": Out(N_WIDTH),
-            "sum_a": Out(w["c"]), "sum_d": Out(w["d"]),
-            "start_a": Out(w["wa"]), "end_a": Out(w["wa"]),
-            "start_d": Out(w["wd"]), "end_d": Out(w["wd"]),
             "flags": Out(ACC_FLAGS_LAYOUT),
         })
 
     def elaborate(self, platform):
         m = Module()
-        w = WIDTHS
+        W = SUM_WIDTH
         rec = self.record
         nflags = len(ACC_FLAG_NAMES)
         bit = {name: i for i, name in enumerate(ACC_FLAG_NAMES)}
+        addr_of = {name: i for i, name in enumerate(SUM_NAMES)}
+        prev_addr = len(SUM_NAMES)
+        step_addr = {"prev": prev_addr, "d": addr_of["sum_d"], "start_d": addr_of["start_d"],
+                     "end_d": addr_of["end_d"], "c_rlg": addr_of["sum_a"], "c_k": addr_of["sum_a"],
+                     "start_a": addr_of["start_a"], "end_a": addr_of["end_a"]}
+        S = {name: i for i, name in enumerate(_STEPS)}
 
         # --- dwell configuration, sampled at start ---
         n_r = Signal(N_WIDTH)
         m_r = Signal(N_WIDTH)
         l_r = Signal(N_WIDTH)                              # L = N - M + 1
         k_r = Signal(signed(K_WIDTH))
-        negk_r = Signal(signed(K_WIDTH + 1))
         cpr_r = Signal(PHASE_WIDTH)
         ncpr_r = Signal(signed(PHASE_WIDTH + 1))
         params_ok = (self.m != 0) & (self.m <= self.n)     # 1 <= M <= N, so N >= 1 too
 
-        # --- entry: which mark this is ---
+        # --- entry: which mark this is, into the entry buffer ---
         active = Signal()           # samples still wanted
         have_prev = Signal()        # mark 0 seen
-        taken = Signal(N_WIDTH)     # samples accepted into the pipeline
+        taken = Signal(N_WIDTH)     # samples accepted
         prev_moving = Signal()      # plat_moving of the previous accepted mark (mark 0 sets it)
-        # A record in the cycle of a start is dropped: the start block below overrides all the
-        # entry logic does with it.
         accept = self.sample_valid & active
         k_idx = Signal(N_WIDTH)
         m.d.comb += k_idx.eq(taken + 1)
 
-        # stage 0: registered inputs
-        s0_v = Signal()
-        s0_p = Signal()
-        s0_t = Signal(TIMEBASE_WIDTH)
-        s0_rlg = Signal(signed(COUNT_WIDTH))
-        s0_bd = Signal(signed(COUNT_WIDTH))
-        s0_fl = Signal(len(RECORD_FLAG_NAMES))
-        s0_ctl = Signal(3)          # in the start sums, in the end sums, last sample
+        e_full = Signal()                       # a record waits
+        e_first = Signal()                      # it is mark 0 (no sample, only the previous mark)
+        e_t = Signal(TIMEBASE_WIDTH)
+        e_rlg = Signal(COUNT_WIDTH)
+        e_pos = Signal()                        # bias_delta > 0: the k term is -k
+        e_neg = Signal()                        # bias_delta < 0: +k
+        e_fl = Signal(nflags)
+        e_ctl = Signal(3)                       # in the start sums, in the end sums, last sample
         rec_flags = Cat(*(getattr(rec.flags, name) for name in RECORD_FLAG_NAMES))
         moving_mask = 1 << bit["plat_moving"]
-        m.d.sync += [
-            s0_v.eq(accept & have_prev), s0_p.eq(accept & ~have_prev),
-            s0_t.eq(rec.t_mark), s0_rlg.eq(rec.rlg_mark), s0_bd.eq(rec.bias_delta),
-            s0_fl.eq(rec_flags | Mux(prev_moving, moving_mask, 0)),
-            s0_ctl.eq(Cat(k_idx < m_r, k_idx >= l_r, k_idx == n_r)),
-        ]
+        bd = rec.bias_delta
+        bd_ok = (bd == 0) | (bd == cpr_r) | (bd == ncpr_r)
+        e_release = Signal()                    # the sequencer takes the waiting record
+        overrun = Signal()                      # a record is dropped: both places taken
+        m.d.comb += overrun.eq(accept & e_full & ~e_release)
         with m.If(accept):
             m.d.sync += prev_moving.eq(rec.flags.plat_moving)
-            with m.If(~have_prev):
-                m.d.sync += have_prev.eq(1)
-            with m.Else():
-                m.d.sync += taken.eq(k_idx)
-                with m.If(k_idx == n_r):
-                    m.d.sync += active.eq(0)
+            with m.If(~overrun):
+                m.d.sync += [
+                    e_full.eq(1), e_first.eq(~have_prev),
+                    e_t.eq(rec.t_mark), e_rlg.eq(rec.rlg_mark),
+                    e_pos.eq(~bd[-1] & (bd != 0)), e_neg.eq(bd[-1]),
+                    e_fl.eq(Cat(rec_flags | Mux(prev_moving, moving_mask, 0), ~bd_ok)),
+                    e_ctl.eq(Cat(k_idx < m_r, k_idx >= l_r, k_idx == n_r)),
+                ]
+                with m.If(~have_prev):
+                    m.d.sync += have_prev.eq(1)
+                with m.Else():
+                    m.d.sync += taken.eq(k_idx)
+                    with m.If(k_idx == n_r):
+                        m.d.sync += active.eq(0)
+        with m.Elif(e_release):
+            m.d.sync += e_full.eq(0)
 
-        # stage 1: differences, the sign of bias_delta and its check
-        prev_t = Signal(TIMEBASE_WIDTH)
-        prev_rlg = Signal(signed(COUNT_WIDTH))
-        with m.If(s0_v | s0_p):
-            m.d.sync += [prev_t.eq(s0_t), prev_rlg.eq(s0_rlg)]
-        s1_v = Signal()
-        s1_diff = Signal(signed(COUNT_WIDTH))
-        s1_d = Signal(TIMEBASE_WIDTH)
-        s1_kterm = Signal(signed(K_WIDTH + 1))
-        s1_fl = Signal(nflags)
-        s1_ctl = Signal(3)
-        bd_ok = (s0_bd == 0) | (s0_bd == cpr_r) | (s0_bd == ncpr_r)
-        m.d.sync += [
-            s1_v.eq(s0_v), s1_ctl.eq(s0_ctl),
-            s1_diff.eq(s0_rlg - prev_rlg),
-            s1_d.eq(s0_t - prev_t),
-            # A = diff * 2**16 - s * k
-            s1_kterm.eq(Mux(s0_bd > 0, negk_r, Mux(s0_bd < 0, k_r, 0))),
-            s1_fl.eq(Cat(s0_fl, ~bd_ok)),
-        ]
+        # --- the sums' memory and its read port (shared by the host and the sequencer) ---
+        m.submodules.storage = mem = memory.Memory(shape=W, depth=8, init=[])
+        wr = mem.write_port()
+        rd = mem.read_port()
+        zeroed = Signal(len(SUM_NAMES))          # sums cleared by start, not written since
+        rd_zero = Signal()                       # the word on rd.data reads as 0
+        x = Signal(W)
+        m.d.comb += [x.eq(Mux(rd_zero, 0, rd.data)), self.r_data.eq(x)]
 
-        # stage 2: the increment A
-        s2_v = Signal()
-        s2_a = Signal(w["a"])
-        s2_d = Signal(TIMEBASE_WIDTH)
-        s2_fl = Signal(nflags)
-        s2_ctl = Signal(3)
-        m.d.sync += [
-            s2_v.eq(s1_v), s2_ctl.eq(s1_ctl), s2_fl.eq(s1_fl), s2_d.eq(s1_d),
-            s2_a.eq(s1_diff.shift_left(FRAC_BITS) + s1_kterm),
-        ]
+        # --- sequencer ---
+        step = Signal(range(len(_STEPS)))
+        writing = Signal()                       # 0: read step, 1: write step
+        c_first = Signal()
+        c_pos, c_neg = Signal(), Signal()
+        c_fl = Signal(nflags)
+        c_ctl = Signal(3)
+        res_r = Signal(W)                        # last result: [d | diff], then D, then C
+        diff_r = Signal(COUNT_WIDTH)             # wrapped RLG difference
+        in_start, in_end, last = c_ctl[0], c_ctl[1], c_ctl[2]
+        needed = Signal()                        # the present step does something
+        with m.Switch(step):
+            with m.Case(S["prev"]):
+                m.d.comb += needed.eq(e_full)
+            with m.Case(S["start_d"], S["start_a"]):
+                m.d.comb += needed.eq(in_start)
+            with m.Case(S["end_d"], S["end_a"]):
+                m.d.comb += needed.eq(in_end)
+            with m.Case(S["c_k"]):
+                m.d.comb += needed.eq(c_pos | c_neg)
+            with m.Default():
+                m.d.comb += needed.eq(1)
+        addr = Signal(range(8))
+        with m.Switch(step):
+            for name, i in S.items():
+                with m.Case(i):
+                    m.d.comb += addr.eq(step_addr[name])
 
-        # stage 3: low halves of C and D
-        acc_c = _SplitAcc("acc_c", w["c"])
-        acc_d = _SplitAcc("acc_d", w["d"])
-        acc_c.add_lo(m, s2_v, s2_a[:LO_BITS])
-        acc_d.add_lo(m, s2_v, s2_d[:LO_BITS])
-        s3_v = Signal()
-        s3_ahi = Signal(signed(w["a"].width - LO_BITS))
-        s3_dhi = Signal(TIMEBASE_WIDTH - LO_BITS)
-        s3_fl = Signal(nflags)
-        s3_ctl = Signal(3)
-        m.d.sync += [
-            s3_v.eq(s2_v), s3_ctl.eq(s2_ctl), s3_fl.eq(s2_fl),
-            s3_ahi.eq(s2_a[LO_BITS:]), s3_dhi.eq(s2_d[LO_BITS:]),
-        ]
-
-        # stage 4: high halves of C and D; low halves of the window sums (from C_k's, D_k's low)
-        acc_c.add_hi(m, s3_v, s3_ahi)
-        acc_d.add_hi(m, s3_v, s3_dhi)
-        win = {name: _SplitAcc(name, w["wa"] if name.endswith("_a") else w["wd"])
-               for name in ("start_a", "end_a", "start_d", "end_d")}
-        in_start, in_end = s3_ctl[0], s3_ctl[1]
-        for name, acc in win.items():
-            src = acc_c if name.endswith("_a") else acc_d
-            acc.add_lo(m, s3_v & (in_start if name.startswith("start") else in_end), src.lo)
-        s4_v = Signal()
-        s4_fl = Signal(nflags)
-        s4_ctl = Signal(3)
-        m.d.sync += [s4_v.eq(s3_v), s4_ctl.eq(s3_ctl), s4_fl.eq(s3_fl)]
-
-        # stage 5: high halves of the window sums; the sample is complete
-        for name, acc in win.items():
-            src = acc_c if name.endswith("_a") else acc_d
-            acc.add_hi(m, s4_v & (s4_ctl[0] if name.startswith("start") else s4_ctl[1]), src.hi)
-        with m.If(s4_v):
-            m.d.sync += [self.count.eq(self.count + 1),
-                         self.flags.eq(self.flags.as_value() | s4_fl)]
-            with m.If(s4_ctl[2]):
-                m.d.sync += [self.done.eq(1), self.busy.eq(0)]
-
+        # operand, carry-in and the 96-bit adder, in two lanes (t / ticks: 64, rlg: 32)
+        y = Signal(W)
+        cin = Signal()
+        split = Signal()                         # no carry from the low lane into the high one
+        k_ext = Signal(W)
+        m.d.comb += k_ext.eq(k_r.as_signed())
+        with m.Switch(step):
+            with m.Case(S["prev"]):
+                m.d.comb += [y.eq(Cat(e_t, e_rlg)), cin.eq(1), split.eq(1)]
+            with m.Case(S["d"]):
+                m.d.comb += y.eq(res_r[:TIMEBASE_WIDTH])
+            with m.Case(S["c_rlg"]):
+                m.d.comb += y.eq(Cat(Const(0, FRAC_BITS), diff_r.as_signed()).as_signed())
+            with m.Case(S["c_k"]):
+                # - s * k: s = +1 adds ~k + 1, s = -1 adds k
+                m.d.comb += [y.eq(Mux(c_pos, ~k_ext, k_ext)), cin.eq(c_pos)]
+            with m.Default():
+                m.d.comb += y.eq(res_r)
+        lo = Signal(TIMEBASE_WIDTH + 1)
+        hi = Signal(COUNT_WIDTH)
+        res = Signal(W)
         m.d.comb += [
-            self.sum_a.eq(acc_c.value), self.sum_d.eq(acc_d.value),
-            self.start_a.eq(win["start_a"].value), self.end_a.eq(win["end_a"].value),
-            self.start_d.eq(win["start_d"].value), self.end_d.eq(win["end_d"].value),
+            lo.eq(x[:TIMEBASE_WIDTH] + y[:TIMEBASE_WIDTH] + cin),
+            hi.eq(x[TIMEBASE_WIDTH:] + y[TIMEBASE_WIDTH:] + Mux(split, cin, lo[-1])),
+            res.eq(Cat(lo[:TIMEBASE_WIDTH], hi)),
         ]
+
+        host = self.r_en
+        blocked = host & (self.r_sel == addr)    # the host reads the word about to be written
+        with m.If(host):
+            m.d.comb += [rd.addr.eq(self.r_sel), rd.en.eq(1)]
+            m.d.sync += rd_zero.eq(zeroed.bit_select(self.r_sel, 1))
+        with m.Elif(~writing & needed):
+            m.d.comb += [rd.addr.eq(addr), rd.en.eq(1)]
+            m.d.sync += rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))
+
+        last_step = step == len(_STEPS) - 1
+        finish = Signal()                         # the sample is complete in this cycle
+        m.d.comb += wr.addr.eq(addr)
+        with m.If(~writing):
+            with m.If(~needed):
+                with m.If(step != S["prev"]):
+                    m.d.sync += step.eq(step + 1)
+                    m.d.comb += finish.eq(last_step)
+            with m.Elif(~host):
+                m.d.sync += writing.eq(1)
+        with m.Elif(blocked):
+            m.d.sync += writing.eq(0)             # read again after the host's read
+        with m.Else():
+            m.d.sync += [writing.eq(0), step.eq(step + 1)]
+            m.d.comb += [wr.en.eq(1), wr.data.eq(res)]
+            with m.If(step == S["prev"]):
+                # keep ~t, ~rlg: the next prev step's adder then gives t - t_prev, rlg - rlg_prev
+                m.d.comb += [e_release.eq(1), wr.data.eq(~Cat(e_t, e_rlg))]
+                m.d.sync += [c_first.eq(e_first), c_pos.eq(e_pos), c_neg.eq(e_neg),
+                             c_fl.eq(e_fl), c_ctl.eq(e_ctl), res_r.eq(res),
+                             diff_r.eq(res[TIMEBASE_WIDTH:])]
+                with m.If(e_first):
+                    m.d.sync += step.eq(S["prev"])   # mark 0: no sample
+            with m.Else():
+                m.d.sync += zeroed.bit_select(addr, 1).eq(0)
+                with m.If((step == S["d"]) | (step == S["c_rlg"]) | (step == S["c_k"])):
+                    m.d.sync += res_r.eq(res)
+                m.d.comb += finish.eq(last_step)
+        with m.If(finish | overrun):
+            m.d.sync += self.flags.eq(self.flags.as_value() | Mux(finish, c_fl, 0)
+                                      | Mux(overrun, 1 << bit["overrun"], 0))
+        with m.If(finish):
+            m.d.sync += self.count.eq(self.count + 1)
+            with m.If(last):
+                m.d.sync += [self.done.eq(1), self.busy.eq(0)]
 
         # --- start: last, so that it overrides everything above ---
         with m.If(self.start):
             m.d.sync += [
                 n_r.eq(self.n), m_r.eq(self.m), l_r.eq(self.n - self.m + 1),
-                k_r.eq(self.k_fixed), negk_r.eq(-self.k_fixed),
-                cpr_r.eq(self.bias_cpr), ncpr_r.eq(-self.bias_cpr),
-                active.eq(params_ok), have_prev.eq(0), taken.eq(0),
-                s0_v.eq(0), s0_p.eq(0), s1_v.eq(0), s2_v.eq(0), s3_v.eq(0), s4_v.eq(0),
+                k_r.eq(self.k_fixed), cpr_r.eq(self.bias_cpr), ncpr_r.eq(-self.bias_cpr),
+                active.eq(params_ok), have_prev.eq(0), taken.eq(0), e_full.eq(0),
+                step.eq(S["prev"]), writing.eq(0), zeroed.eq(-1),
                 self.busy.eq(params_ok), self.done.eq(~params_ok), self.count.eq(0),
                 self.flags.eq(Mux(params_ok, 0, 1 << bit["params"])),
-                *acc_c.clear(), *acc_d.clear(),
-                *(stmt for acc in win.values() for stmt in acc.clear()),
             ]
         return m

@@ -1,9 +1,11 @@
 """Cocotb bench of the moving-average accumulator (:class:`hdl.accumulator.MovingAverageAccumulator`).
 
 A driver plays dwells: a ``start`` strobe with the dwell's N, M, k_fixed and bias_cpr, then the
-records as one-cycle ``sample_valid`` strobes with random gaps, moving simulation time with
-``Timer`` jumps only (two awaits per record). The scoreboard reads every output once the
-pipeline has drained (``LATENCY`` cycles after the last strobe) and compares it, bit for bit,
+records as one-cycle ``sample_valid`` strobes with random gaps (at least LATENCY + 1 cycles, or
+2 cycles after a long gap: the unit keeps one record waiting), moving simulation time with
+``Timer`` jumps only (two awaits per record). The scoreboard reads every output (the sums through
+the read port) once the sequencer has finished (``SETTLE`` cycles after the last strobe) and
+compares it, bit for bit,
 with :func:`sim.accumulator_model.accumulate`; the directed tests also check closed-form values
 and hand-written flag vectors.
 
@@ -16,17 +18,20 @@ import random
 import cocotb
 from cocotb.triggers import Timer
 
-from hdl.accumulator import LATENCY, ACC_FLAG_NAMES, RECORD_FLAG_NAMES, WIDTHS, N_MAX, K_WIDTH
+from hdl.accumulator import (LATENCY, ACC_FLAG_NAMES, RECORD_FLAG_NAMES, WIDTHS, N_MAX, K_WIDTH,
+                             SUM_NAMES, SUM_WIDTH)
 from hdl.record import record_to_int, RECORD_DTYPE
 from sim.accumulator_model import accumulate
 from tb_common import ClockedTB, PERIOD_NS
 from accumulator_params import (ACC_SEED, ACC_RANDOM_DWELLS, ACC_MID_CHECK_FRACTION,
-                                ACC_BAD_PARAMS_FRACTION, ACC_GAP1_P, ACC_GAP2_P)
+                                ACC_BAD_PARAMS_FRACTION, ACC_GAP2_P)
 
 #: Output ports and their shapes (signedness for reading them back).
 OUTPUTS = {"sum_a": WIDTHS["c"], "sum_d": WIDTHS["d"], "start_a": WIDTHS["wa"],
            "end_a": WIDTHS["wa"], "start_d": WIDTHS["wd"], "end_d": WIDTHS["wd"]}
 K_MIN, K_MAX = -(1 << (K_WIDTH - 1)), (1 << (K_WIDTH - 1)) - 1
+#: Cycles after the last strobe by which every sample is in: one record may have been waiting.
+SETTLE = 2 * LATENCY
 #: Leaf fields the accumulator ignores: randomised to show that.
 OTHER_FIELDS = [name for name in RECORD_DTYPE.names
                 if name not in ("t_mark", "rlg_mark", "bias_delta") + RECORD_FLAG_NAMES]
@@ -42,7 +47,8 @@ class AccTB(ClockedTB):
     def __init__(self, dut):
         super().__init__(dut)
         self.scramble = random.Random(ACC_SEED - 1)
-        for name in ("start", "n", "m", "k_fixed", "bias_cpr", "sample_valid", "record"):
+        for name in ("start", "n", "m", "k_fixed", "bias_cpr", "sample_valid", "record", "r_en",
+                     "r_sel"):
             getattr(dut, name).value = 0
 
     async def wait(self, cycles):
@@ -81,18 +87,28 @@ class AccTB(ClockedTB):
                 await self.wait(gap - 1)
         d.sample_valid.value = 0
 
-    def read(self):
+    def status(self):
+        """busy, done, count and flags, read at once (no cycle passes)."""
         d = self.dut
-        out = {"busy": bool(int(d.busy.value)), "done": bool(int(d.done.value)),
-               "count": int(d.count.value), "flags": int(d.flags.value)}
-        for name, shape in OUTPUTS.items():
-            v = int(getattr(d, name).value)
-            if shape.signed and v >> (shape.width - 1):
-                v -= 1 << shape.width
+        return {"busy": bool(int(d.busy.value)), "done": bool(int(d.done.value)),
+                "count": int(d.count.value), "flags": int(d.flags.value)}
+
+    async def read(self):
+        """Every output: the status, then the six sums through the read port (one cycle each;
+        returns in the middle of a cycle)."""
+        d = self.dut
+        out = self.status()
+        for i, name in enumerate(SUM_NAMES):
+            d.r_sel.value, d.r_en.value = i, 1
+            await self.wait(1)
+            d.r_en.value = 0
+            v = int(d.r_data.value)
+            if v >> (SUM_WIDTH - 1):
+                v -= 1 << SUM_WIDTH
             out[name] = v
         return out
 
-    async def play(self, dwell, *, settle=LATENCY):
+    async def play(self, dwell, *, settle=SETTLE):
         """Start ``dwell``, feed its records, wait ``settle`` cycles after the last strobe."""
         await self.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
         await self.wait(dwell["lead"] - 1)
@@ -121,13 +137,18 @@ def random_record(rng, t, rlg, bias_delta, flag_p):
     return rec
 
 
-def random_gap(rng):
-    u = rng.random()
-    if u < ACC_GAP1_P:
-        return 1
-    if u < ACC_GAP1_P + ACC_GAP2_P:
-        return 2
-    return 3 + min(int(rng.expovariate(0.2)), 60)
+def random_gaps(rng, count):
+    """Strobe gaps: mostly LATENCY + 1 or more cycles, sometimes the 2-cycle minimum after a gap
+    of at least 2 * LATENCY (one record can wait while the previous one is worked on)."""
+    gaps, prev = [], 0
+    for _ in range(count):
+        if prev >= 2 * LATENCY and rng.random() < ACC_GAP2_P:
+            gap = 2
+        else:
+            gap = LATENCY + 1 + min(int(rng.expovariate(0.1)), 60)
+        gaps.append(gap)
+        prev = gap
+    return gaps
 
 
 def random_n(rng):
@@ -169,7 +190,7 @@ def random_dwell(rng, *, n=None, m=None, extra=None):
         rlg += rng.choice([rng.randint(-2**31, 2**31 - 1),
                            rng.choice([1, -1]) * 2_160_000 + rng.randint(-500, 500)])
     return {"n": n, "m": m, "k_fixed": k, "bias_cpr": cpr, "records": records,
-            "lead": rng.choice([1, 1, 2, 5]), "gaps": [random_gap(rng) for _ in records]}
+            "lead": rng.choice([1, 1, 2, 5]), "gaps": random_gaps(rng, len(records))}
 
 
 def extreme_dwell(n, m, sign):
@@ -179,7 +200,7 @@ def extreme_dwell(n, m, sign):
     records = [{"t_mark": (-i) % 2**64, "rlg_mark": (i * step + 2**31) % 2**32 - 2**31,
                 "bias_delta": sign * 40 if i else 0, **blank} for i in range(n + 1)]
     return {"n": n, "m": m, "k_fixed": K_MIN, "bias_cpr": 40, "records": records, "lead": 1,
-            "gaps": [2] * len(records)}
+            "gaps": [LATENCY + 1] * len(records)}
 
 
 def clean_dwell(rng, n, m, *, cpr=16384):
@@ -197,7 +218,7 @@ def clean_dwell(rng, n, m, *, cpr=16384):
 async def random_dwells(dut):
     """1000 random dwells back to back (N 1..511, M 1..N, rlg near the 32-bit wrap, random and
     huge durations, k_fixed both signs and extremes, random flags and bad bias_delta, records
-    beyond N, gaps of 1, 2 and more cycles): every output equal to the model after each dwell,
+    beyond N, gaps of 2 and more cycles): every output equal to the model after each dwell,
     and for some dwells part-way too."""
     rng = random.Random(ACC_SEED)
     tb = AccTB(dut)
@@ -217,14 +238,14 @@ async def random_dwells(dut):
             j = rng.randint(1, len(recs) - 1)
             first = dict(dwell, records=recs[:j])
             await tb.play(first)
-            act = tb.read()
+            act = (await tb.read())
             check(expected(dwell, recs[:j]), act, f"dwell {i} after {j} records")
             await tb.feed(recs[j:], dwell["gaps"][j:-1] + [1])
-            await tb.wait(LATENCY - 1)
+            await tb.wait(SETTLE - 1)
         else:
             await tb.play(dwell)
         exp = expected(dwell)
-        check(exp, tb.read(), f"dwell {i} (N {dwell['n']}, M {dwell['m']})")
+        check(exp, (await tb.read()), f"dwell {i} (N {dwell['n']}, M {dwell['m']})")
         seen["m1"] += dwell["m"] == 1
         seen["mn"] += dwell["m"] == dwell["n"]
         seen["n1"] += dwell["n"] == 1
@@ -248,7 +269,7 @@ async def extreme_values(dut):
         for sign in (1, -1):
             dwell = extreme_dwell(n, m, sign)
             await tb.play(dwell)
-            act = tb.read()
+            act = (await tb.read())
             a = 2**48 - 2**16 if sign > 0 else -2**48
             dmax = 2**64 - 1
             big_l = n - m + 1
@@ -285,13 +306,13 @@ async def restart_mid_dwell(dut):
             await tb.feed(old["records"][:12], [2] * 11 + [offset])
             await tb.start_dwell(new["n"], new["m"], new["k_fixed"], new["bias_cpr"])
         # right after the start: an empty, busy dwell
-        assert tb.read() == {"busy": True, "done": False, "count": 0, "flags": 0, **{
-            name: 0 for name in OUTPUTS}}, (offset, tb.read())
+        assert (await tb.read()) == {"busy": True, "done": False, "count": 0, "flags": 0, **{
+            name: 0 for name in OUTPUTS}}, (offset, (await tb.read()))
         await tb.wait(LATENCY + 1)
-        assert tb.read()["count"] == 0, offset     # nothing from the old dwell arrives late
+        assert (await tb.read())["count"] == 0, offset     # nothing from the old dwell arrives late
         await tb.feed(new["records"], new["gaps"][:-1] + [1])
-        await tb.wait(LATENCY - 1)
-        check(expected(new), tb.read(), f"restart at offset {offset}")
+        await tb.wait(SETTLE - 1)
+        check(expected(new), (await tb.read()), f"restart at offset {offset}")
 
 
 @cocotb.test()
@@ -307,13 +328,13 @@ async def beyond_n_ignored(dut):
         await tb.play(dwell)
         exp = expected(dwell)
         assert exp["done"] and exp["count"] == n and exp["flags"] == 0
-        check(exp, tb.read(), "after N samples")
+        check(exp, (await tb.read()), "after N samples")
         wild = [random_record(rng, rng.getrandbits(64), rng.getrandbits(32), rng.getrandbits(31),
                               1.0) for _ in range(40)]
         await tb.feed(wild, [rng.choice([1, 2]) for _ in wild[:-1]] + [1])
         for _ in range(3):
             await tb.wait(rng.randint(1, 500))
-            check(exp, tb.read(), "records beyond N")
+            check(exp, (await tb.read()), "records beyond N")
 
 
 @cocotb.test()
@@ -332,7 +353,7 @@ async def flags_reported(dut):
             dwell = clean_dwell(rng, n, m)
             dwell["records"][pos][name] = 1
             await tb.play(dwell)
-            act = tb.read()
+            act = (await tb.read())
             want = bit[name] if 1 <= pos <= n or (pos == 0 and name == "plat_moving") else 0
             assert act["flags"] == want, (name, pos, act["flags"])
             check(expected(dwell), act, f"flag {name} at mark {pos}")
@@ -344,41 +365,100 @@ async def flags_reported(dut):
         dwell["records"][rng.randint(1, n)]["bias_delta"] = (bd + 2**31) % 2**32 - 2**31
         dwell["records"][0]["bias_delta"] = 7          # mark 0's bias_delta is no sample's
         await tb.play(dwell)
-        act = tb.read()
+        act = (await tb.read())
         assert act["flags"] == bad * bit["bias_delta"], (bd, act["flags"])
         check(expected(dwell), act, f"bias_delta {bd}")
     for bn, bm in [(0, 0), (0, 1), (5, 0), (5, 6), (1, 2), (N_MAX - 1, N_MAX), (0, N_MAX)]:
         dwell = random_dwell(rng, n=3, m=1)
         await tb.start_dwell(bn, bm, 12345, 40)
-        assert tb.read() == {"busy": False, "done": True, "count": 0, "flags": bit["params"],
+        assert (await tb.read()) == {"busy": False, "done": True, "count": 0, "flags": bit["params"],
                              **{k: 0 for k in OUTPUTS}}, (bn, bm)
         await tb.feed(dwell["records"], dwell["gaps"][:-1] + [1])
-        await tb.wait(LATENCY)
+        await tb.wait(SETTLE)
         dwell.update(n=bn, m=bm, k_fixed=12345, bias_cpr=40)
-        assert tb.read() == expected(dwell) and tb.read()["count"] == 0, (bn, bm)
+        assert (await tb.read()) == expected(dwell) and (await tb.read())["count"] == 0, (bn, bm)
+
+
+def steps_cycles(k, n, m, bias_delta):
+    """Cycles the sequencer takes for sample ``k`` (1..N), by the rule of hdl.accumulator: two
+    per step the sample needs (the previous mark, D, C's RLG term; C's k term if bias_delta is
+    not 0; start_d and start_a if k < M; end_d and end_a if k >= N - M + 1), one per step it
+    skips."""
+    needed = [True, True, k < m, k >= n - m + 1, True, bias_delta != 0, k < m, k >= n - m + 1]
+    return sum(2 if need else 1 for need in needed)
 
 
 @cocotb.test()
 async def busy_done_timing(dut):
-    """After reset neither busy nor done; busy from the cycle after start; done (and the last
-    sample) exactly LATENCY cycles after the last strobe, then sticky until the next start."""
+    """After reset neither busy nor done; busy from the cycle after start; the last sample (and
+    done) exactly 1 + its steps' cycles after the last strobe, never later than LATENCY, then
+    sticky until the next start."""
     rng = random.Random(ACC_SEED + 4)
     tb = AccTB(dut)
     await tb.start()
-    assert tb.read() == {"busy": False, "done": False, "count": 0, "flags": 0,
-                         **{k: 0 for k in OUTPUTS}}
-    for n in (1, 5, 40):
-        dwell = clean_dwell(rng, n, rng.randint(1, n))
+    assert (await tb.read()) == {"busy": False, "done": False, "count": 0, "flags": 0,
+                                 **{k: 0 for k in OUTPUTS}}
+    for n, m, bd in [(1, 1, 1), (5, 5, -1), (40, 17, 0), (40, 40, 1), (6, 1, 0)]:
+        dwell = clean_dwell(rng, n, m)
         dwell["records"] = dwell["records"][:n + 1]
+        dwell["records"][-1]["bias_delta"] = bd * dwell["bias_cpr"]
         await tb.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
-        assert tb.read()["busy"] and not tb.read()["done"]
-        await tb.feed(dwell["records"][:-1], [2] * (n - 1) + [LATENCY])
+        state = tb.status()
+        assert state["busy"] and not state["done"]
+        await tb.feed(dwell["records"][:-1], [LATENCY + 1] * (n - 1) + [LATENCY + 1])
         await tb.feed(dwell["records"][-1:], [1])      # last strobe in cycle t; now t + 1
-        for after in range(1, LATENCY):
-            state = tb.read()
+        cycles = 1 + steps_cycles(n, n, m, bd)
+        assert cycles <= LATENCY
+        for after in range(1, cycles):
+            state = tb.status()
             assert state["busy"] and not state["done"] and state["count"] == n - 1, \
                 (n, after, state)
             await tb.wait(1)
-        check(expected(dwell), tb.read(), f"done at t + LATENCY, N {n}")
+        state = tb.status()
+        assert state["done"] and not state["busy"] and state["count"] == n, (n, cycles, state)
+        check(expected(dwell), (await tb.read()), f"done at t + {cycles}, N {n}")
         await tb.wait(rng.randint(100, 2000))
-        check(expected(dwell), tb.read(), "done is sticky")
+        check(expected(dwell), (await tb.read()), "done is sticky")
+
+
+@cocotb.test()
+async def waiting_record_and_overrun(dut):
+    """Two records 2 cycles apart are both taken (one waits); a third 2 cycles later is dropped
+    (mark 0 takes one cycle only, so it does not count) and sets ``overrun`` alone; reads of the sums in every cycle while samples are worked on
+    delay the sums but change none."""
+    rng = random.Random(ACC_SEED + 5)
+    tb = AccTB(dut)
+    await tb.start()
+    bit = {name: 1 << i for i, name in enumerate(ACC_FLAG_NAMES)}
+    # pairs: every other gap the 2-cycle minimum
+    dwell = clean_dwell(rng, 30, 7)
+    dwell["records"] = dwell["records"][:31]
+    gaps = [2 if i % 2 == 0 else 2 * LATENCY for i in range(31)]
+    await tb.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
+    await tb.feed(dwell["records"], gaps[:-1] + [2 * LATENCY])
+    check(expected(dwell), (await tb.read()), "pairs 2 cycles apart")
+    # triples: the third is dropped
+    dwell = clean_dwell(rng, 10, 3)
+    await tb.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
+    await tb.feed(dwell["records"][:4], [2 * LATENCY, 2, 2, 3 * LATENCY])
+    state = tb.status()
+    assert state["flags"] == bit["overrun"] and state["count"] == 2, state
+    dropped = dwell["records"][:3]
+    check(dict(expected(dwell, dropped), flags=bit["overrun"]), (await tb.read()),
+          "third record dropped")
+    # host reads every cycle while a dwell is fed: same result as the model
+    dwell = clean_dwell(rng, 12, 5)
+    dwell["records"] = dwell["records"][:13]
+    await tb.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
+    d = dut
+    for rec in dwell["records"]:
+        d.record.value = record_to_int(rec)
+        d.sample_valid.value = 1
+        d.r_en.value, d.r_sel.value = 1, rng.randrange(len(SUM_NAMES))
+        await tb.wait(1)
+        d.sample_valid.value = 0
+        for _ in range(6 * LATENCY):
+            d.r_en.value, d.r_sel.value = rng.random() < 0.5, rng.randrange(len(SUM_NAMES))
+            await tb.wait(1)
+    d.r_en.value = 0
+    check(expected(dwell), (await tb.read()), "reads while working")
