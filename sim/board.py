@@ -1,0 +1,152 @@
+"""The simulated board: the twin's instrument model behind the board's real protocol.
+
+:class:`SimBoard` is a byte device (docs/twin.md §3). Bytes written to it are deframed and executed
+at once by the protocol model (:class:`sim.link_model.LinkModel`) on the register file model, with
+the gateware's register semantics; commands act on the instrument model at the current simulated
+tick. Reading returns the pending response, record and fault frames; when none is pending the
+simulation runs forward (as fast as it can, never in real time) until a frame appears or an idle
+limit of simulated time has passed.
+
+Records latched while the record stream is off wait in a FIFO of the gateware's depth; one that
+finds it full is lost, counted in ``LOST_TOTAL`` and flagged in the next record written, as in
+the gateware.
+"""
+
+from collections import deque
+
+from hdl.params import LOST_COUNT_WIDTH
+from hdl.latch import LOST_TOTAL_WIDTH
+from hdl.registers import REGISTERS, Command, FaultBit
+from .link_model import LinkModel
+from .regfile_model import RegisterFileModel
+
+__all__ = ["SimBoard"]
+
+
+class SimBoard:
+    """A board speaking :mod:`hdl.protocol`, backed by ``model`` (an
+    :class:`sim.instrument_model.InstrumentModel`).
+
+    ``idle_limit`` is the simulated time, in seconds, that one :meth:`read` runs forward at most
+    when nothing is pending.
+    """
+
+    def __init__(self, model, *, idle_limit=0.25):
+        self.model = model
+        self.idle_ticks = max(1, int(idle_limit * model.clock_hz))
+        self.regfile = RegisterFileModel(self._read_status, self._on_command, self._on_write)
+        self.link = LinkModel(self.regfile)
+        self._out = bytearray()
+        self._fifo = deque()
+        self._pend_lost = 0
+        self.lost_total = 0
+        self._fault_prev = 0
+        self._lost_at_fault = 0
+        self.closed = False
+        self._push_config()
+
+    # --- byte device -----------------------------------------------------------------------
+
+    def write(self, data):
+        """Host-to-board bytes, acted on at once."""
+        if self.closed:
+            raise ConnectionError("simulated board is closed")
+        self._out += self.link.feed(bytes(data))
+        return len(data)
+
+    def read(self, size=65536):
+        """Board-to-host bytes (at most ``size``); runs the simulation forward while nothing is
+        pending, up to the idle limit."""
+        if self.closed:
+            raise ConnectionError("simulated board is closed")
+        if not self._out:
+            self.run_for(self.idle_ticks, stop_on_output=True)
+        out = bytes(self._out[:size])
+        del self._out[:size]
+        return out
+
+    def close(self):
+        self.closed = True
+
+    @property
+    def pending(self):
+        """Bytes waiting to be read."""
+        return len(self._out)
+
+    # --- simulation ------------------------------------------------------------------------
+
+    def run_for(self, ticks, *, stop_on_output=False):
+        """Runs the instrument model ``ticks`` forward (or until output appears)."""
+        end = self.model.tick + ticks
+        while self.model.tick < end:
+            records = self.model.advance(end, stop_after_record=stop_on_output)
+            for rec in records:
+                self._latched(rec)
+            self._faults()
+            if stop_on_output and self._out:
+                break
+
+    def _latched(self, rec):
+        depth = self.model.fifo_depth
+        streaming = self.regfile["STREAM_CTRL"] & 1
+        if not streaming and len(self._fifo) >= depth:
+            self.lost_total = (self.lost_total + 1) % (1 << LOST_TOTAL_WIDTH)
+            self._pend_lost = min(self._pend_lost + 1, (1 << LOST_COUNT_WIDTH) - 1)
+            return
+        if self._pend_lost:
+            rec = dict(rec, lost=1, lost_count=self._pend_lost)
+            self._pend_lost = 0
+        self._fifo.append(rec)
+        self._drain()
+
+    def _drain(self):
+        if self.regfile["STREAM_CTRL"] & 1:
+            while self._fifo:
+                self._out += self.link.record_frame(self._fifo.popleft())
+
+    def _fault_status(self):
+        status = self.model.fault_status()
+        if self.lost_total != self._lost_at_fault:
+            status |= FaultBit.RECORD_LOST
+        return int(status)
+
+    def _faults(self):
+        status = self._fault_status()
+        new = status & ~self._fault_prev & 0x3F
+        self._fault_prev = status & 0x3F
+        if new:
+            self._lost_at_fault = self.lost_total
+            self._out += self.link.fault_frame(status)
+
+    # --- register file ---------------------------------------------------------------------
+
+    def _read_status(self, reg):
+        name = reg.name
+        if name == "CORE_STATUS":
+            return self.model.status(name) | (len(self._fifo) << 8)
+        if name == "LOST_TOTAL":
+            return self.lost_total
+        if name == "FAULT_STATUS":
+            return self._fault_status()
+        if name in ("LINK_FRAMES_OK", "LINK_CRC_ERRORS", "LINK_FRAMING_ERRORS"):
+            return getattr(self.link, name[5:].lower())
+        if name == "LINK_ERROR_RESPONSES":
+            return self.link.error_responses
+        if name in ("LINK_UART_ERRORS", "LINK_BUSY_DROPS"):
+            return 0
+        return self.model.status(name)
+
+    def _on_command(self, reg, bits):
+        self.model.command(Command(bits & sum(Command)))
+        self._faults()
+
+    def _on_write(self, reg):
+        if reg.name == "STREAM_CTRL":
+            self._drain()
+        else:
+            self.model.configure(reg.name, self.regfile[reg.name])
+
+    def _push_config(self):
+        for reg in REGISTERS:
+            if reg.access.value == "rw" and reg.name != "STREAM_CTRL":
+                self.model.configure(reg.name, self.regfile[reg.name])
