@@ -23,8 +23,10 @@ __all__ = ["main", "build_parser", "ESTIMATORS", "LOAD_BOARDS", "LOAD_VARIANTS",
            "EXIT_USAGE", "EXIT_INTERRUPTED", "DEFAULT_SIM_PORT"]
 
 PROG = "nf-host"
-#: Estimators a find can use (host.estimators): the paper's ordinary and moving averages and GLS.
-ESTIMATORS = ("ordinary", "moving", "gls")
+#: Estimators a find can use (the names of host.estimators.ESTIMATORS, kept here so that the
+#: parser loads without numpy): the paper's ordinary and moving averages, the average of the
+#: interpolated mark angles, and the optimal (GLS) estimator.
+ESTIMATORS = ("ordinary", "moving", "interpolated", "optimal")
 DEFAULT_ESTIMATOR = "moving"
 #: Boards and bitstream variants of ``nf-host load`` (as in hdl.build).
 LOAD_BOARDS = ("icehx8k-evn", "ulx3s-25f")
@@ -155,12 +157,18 @@ def _port(text):
 
 # --- the parser ----------------------------------------------------------------------------
 
-def _parents():
-    out = argparse.ArgumentParser(add_help=False)
-    g = out.add_argument_group("output")
+def _output_parent(*, plot):
+    parent = argparse.ArgumentParser(add_help=False)
+    g = parent.add_argument_group("output")
     g.add_argument("--json", action="store_true", help="print the result as JSON on stdout (no progress bar)")
-    g.add_argument("--plot", metavar="FILE.png", type=_png, help="also plot the result into FILE.png")
+    if plot:
+        g.add_argument("--plot", metavar="FILE.png", type=_png, help="also plot the result into FILE.png")
     g.add_argument("-v", "--verbose", action="count", default=0, help="log more on stderr (-v info, -vv debug)")
+    return parent
+
+
+def _parents():
+    basic, out = _output_parent(plot=False), _output_parent(plot=True)
 
     board = argparse.ArgumentParser(add_help=False)
     g = board.add_argument_group("board and twin")
@@ -194,7 +202,7 @@ def _parents():
     g.add_argument("--east", metavar="DEG", type=_angle,
                    help="platform angle at which the sensitive axis points roughly east: skips the "
                         "coarse find")
-    return out, board, out_file, find
+    return basic, out, board, out_file, find
 
 
 _EPILOGS = {
@@ -214,7 +222,7 @@ _EPILOGS = {
   nf-host record --device ftdi://ftdi:231x/1 --angle 90 --duration 3600 --out hour.nfr""",
     "replay": """examples:
   nf-host replay run.nfr
-  nf-host replay run.nfr --estimator gls --json
+  nf-host replay run.nfr --estimator optimal --json
   nf-host replay --recover crashed.nfr -N 48 -M 15""",
     "allan": """examples:
   nf-host allan hour.nfr --plot allan.png
@@ -250,7 +258,7 @@ exit status:
 {codes}
   130  -                  interrupted (Ctrl-C), after the data so far was saved""")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
-    common, board, out_file, find = _parents()
+    basic, common, board, out_file, find = _parents()
     sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND")
 
     def add(name, help, parents):
@@ -287,14 +295,14 @@ exit status:
     p.add_argument("--recover", action="store_true", help="use the records before a damaged part of FILE")
     p = add("status", "identify the board and show its status", [common, board])
     p.add_argument("--registers", action="store_true", help="also dump every register")
-    p = add("load", "load a bitstream into the FPGA (openFPGALoader)", [common])
+    p = add("load", "load a bitstream into the FPGA (openFPGALoader)", [basic])
     p.add_argument("bitstream", metavar="BITSTREAM", nargs="?",
                    help="file to load (default build/BOARD-VARIANT/top.bit or top.bin)")
     p.add_argument("--board", choices=LOAD_BOARDS, default="ulx3s-25f", help="FPGA board (default ulx3s-25f)")
     p.add_argument("--variant", choices=LOAD_VARIANTS, default="instrument",
                    help="bitstream variant when no BITSTREAM is given (default instrument)")
     p.add_argument("--flash", action="store_true", help="write the configuration flash, not SRAM")
-    p = add("sim-board", "serve the simulated board on TCP for --device socket://...", [common])
+    p = add("sim-board", "serve the simulated board on TCP for --device socket://...", [basic])
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=_port, default=DEFAULT_SIM_PORT,
                    help=f"TCP port (default {DEFAULT_SIM_PORT}; 0 picks a free one)")
@@ -387,7 +395,7 @@ def _find_kwargs(args):
 def _kwargs(args, progress):
     """The keyword arguments of the subcommand's procedure (SI units; docs/cli.md)."""
     c = args.command
-    common = {"plot": args.plot, "progress": progress}
+    common = {"plot": getattr(args, "plot", None), "progress": progress}
     if c in ("find", "campaign", "sweep"):
         kw = {**_board_kwargs(args), **_find_kwargs(args), "out": args.out, **common}
         if c == "campaign":

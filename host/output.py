@@ -2,7 +2,7 @@
 
 Procedures return their results in SI (a dict, dataclass or named tuple; lists and nested results
 allowed). A field's unit is known from its name (``docs/cli.md``), first rule that applies, the
-name split at ``_`` into words:
+name split at ``_`` into words, a word matching when it begins with one of the rule's:
 
 ========================================  =========  ======================  =========================
 words                                     kind       human                   JSON keys (SI, user units)
@@ -13,6 +13,8 @@ words                                     kind       human                   JSO
 ``latitude``                              latitude   degrees                 ``NAME_rad``, ``NAME_deg``
 ``azimuth``, ``heading``                  azimuth    D°M′S.S″ in [0°, 360°)  ``NAME_rad``, ``NAME_deg``, ``NAME_dms``
 ``angle``                                 angle      ±D°M′S.S″               ``NAME_rad``, ``NAME_deg``, ``NAME_dms``
+``duration``, ``dwell``, ``tau``,         seconds    ``s``                   ``NAME`` (s)
+``elapsed``
 ========================================  =========  ======================  =========================
 
 Other fields pass through unchanged (numbers are already SI or dimensionless).
@@ -36,18 +38,25 @@ _RATE_WORDS = {"rate", "adev", "mdev", "bias", "drift"}
 
 def field_kind(name):
     """The unit kind of a result field from its name: rate, sigma, latitude, azimuth, angle or
-    None (see the module docstring)."""
-    words = set(str(name).lower().split("_"))
-    if words & _RATE_WORDS:
+    None (see the module docstring). A word matches when it begins with the rule's word
+    (``rates``, ``sigma2``, ``headings``)."""
+    words = str(name).lower().split("_")
+
+    def has(*stems):
+        return any(w.startswith(stem) for w in words for stem in stems)
+
+    if has(*_RATE_WORDS):
         return "rate"
-    if "sigma" in words:
+    if has("sigma"):
         return "sigma"
-    if "latitude" in words:
+    if has("latitude"):
         return "latitude"
-    if words & {"azimuth", "heading"}:
+    if has("azimuth", "heading"):
         return "azimuth"
-    if "angle" in words:
+    if has("angle"):
         return "angle"
+    if has("duration", "dwell", "tau", "elapsed"):
+        return "seconds"
     return None
 
 
@@ -122,6 +131,8 @@ def _human(name, value):
             return f"{deg(value):.4f}°"
         if kind == "rate":
             return f"{deg_per_h(value):.6g} °/h"
+        if kind == "seconds":
+            return f"{value:.6g} s"
         if isinstance(value, numbers.Integral):
             return str(int(value))
         return f"{value:.6g}"
@@ -238,7 +249,7 @@ def _json_fields(res):
         kind = field_kind(key)
         numeric = _is_number(value) or value is None or (
             isinstance(value, list) and value and all(_is_number(v) or v is None for v in value))
-        if kind is not None and numeric:
+        if kind in _SUFFIXES and numeric:
             for suffix, fn in _SUFFIXES[kind]:
                 out[f"{key}_{suffix}"] = _convert(kind, value, fn)
         else:

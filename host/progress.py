@@ -47,7 +47,7 @@ class Progress:
         if not total or total <= 0:
             return f"{head}{_num(done)}"
         frac = min(max(done / total, 0.0), 1.0)
-        fill = int(round(frac * self.width))
+        fill = int(frac * self.width)           # never more than done
         bar = "#" * fill + "." * (self.width - fill)
         return f"{head}[{bar}] {_num(done)}/{_num(total)} {100 * frac:3.0f}%"
 
