@@ -172,7 +172,9 @@ class InstrumentEmulator(wiring.Component):
     theta_frac : Out(64)
         Table angle within the revolution, 2^-64 rev.
     bias_pos, rlg_pos, plat_pos : Out(signed(32))
-        Encoder and RLG positions, counts (wrapping).
+        Encoder and RLG positions, counts, modulo 2**32 or the register's integer part
+        (``theta_int_bits + bias_cpr_log2``, ``rho_int_bits``, ``pi_int_bits`` bits), whichever
+        is smaller.
     """
 
     def __init__(self, *, params):
@@ -258,14 +260,14 @@ class InstrumentEmulator(wiring.Component):
         quad(ppos[:2], self.plat_a, self.plat_b)
         m.d.sync += self.plat_z.eq(ppos[:kp] == p.plat_index_pos)
 
-        # --- observation: the state registers ---
+        # --- observation: the state registers (positions wrap to the registers' widths) ---
         rho_odd = Signal()
         m.d.comb += [
             rho_odd.eq(rho[:65] >= ONE + p.quad_skew),
             self.omega.eq(omega),
             self.theta_frac.eq(theta[:64]),
-            self.bias_pos.eq(theta[64 - kb:]),
-            self.rlg_pos.eq((rho[65:] << 1) | rho_odd),
-            self.plat_pos.eq(pi[32:]),
+            self.bias_pos.eq(theta.shift_right(64 - kb)),
+            self.rlg_pos.eq((rho.shift_right(65) << 1) | rho_odd),
+            self.plat_pos.eq(pi.shift_right(32)),
         ]
         return m

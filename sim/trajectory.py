@@ -161,6 +161,8 @@ class TableTrajectory(_AffineRate):
         self._a = [0]                   # omega change per tick within the segment
         self._last_drive = 0
         self.drive = (0, 0)
+        #: Every drive change given, ``(tick, en, dir)``, in order.
+        self.changes = []
 
     def target(self, en, direction):
         return (self.params.omega_max if direction else -self.params.omega_max) if en else 0
@@ -172,6 +174,7 @@ class TableTrajectory(_AffineRate):
             raise ValueError(f"drive change at {tick} before the last one ({self._last_drive})")
         self._last_drive = tick
         self.drive = (int(bool(en)), int(bool(direction)))
+        self.changes.append((tick, *self.drive))
         target = self.target(en, direction)
         theta, omega = self.theta(tick), self.omega(tick)
         i = bisect_left(self._ts, tick)
