@@ -21,6 +21,9 @@ When K is self-calibrated, the calibration's own weights are folded into ``g``. 
 takes ``noise=`` (a :class:`NoiseModel`, e.g. from an Allan calibration of the gyro; best, since
 one dwell hardly shows the random walk under the quantization); without it the model comes from
 the dwell's own residuals (:func:`estimate_noise`, white part fixed at 1/12 for whole counts).
+That fallback errs high for whole counts: at the paper's magnitudes the random walk is about 1 %
+of the residual variance, less than the spread of the rounding's variance between dwells, so its
+estimate is mostly that spread (up to 2-3 times the sigma).
 
 Moving average's default M. With equal durations ``dT``, no samples left out and M <= L, the
 moving average is ``(sum_{k=L..N} phi_k - sum_{k=0..M-1} phi_k) / (M*L*dT)``: 2M independent
@@ -54,6 +57,12 @@ class NoiseModel:
     """White mark noise plus angle random walk, in counts and ticks."""
     white_var: float    #: variance of each mark's angle error, counts^2
     rw_var: float       #: angle random walk: variance growth, counts^2 per tick
+
+    @classmethod
+    def from_arw(cls, arw, *, q, clock_hz, white_var=QUANTIZATION_VAR):
+        """From an angle random walk coefficient ``arw`` (rad/sqrt(s), e.g. an Allan fit; 1 °/sqrt(h)
+        is DEG / 60 rad/sqrt(s)) and the mark error (default: whole-count rounding)."""
+        return cls(white_var=float(white_var), rw_var=float((arw / q) ** 2 / clock_hz))
 
     def random_walk(self, *, q, clock_hz):
         """The angle random walk coefficient, rad/sqrt(s) (eq. 7's Rw)."""

@@ -170,7 +170,7 @@ class Samples:
     def left_out(self, used=None):
         """``{reason name: samples}`` of the samples not used (``used``: bool mask, default
         :attr:`valid`); a sample counts once under each of its reasons. Samples left out without
-        a reason of their own (e.g. not interpolated) count under ``"other"``."""
+        a reason of their own (valid but not interpolated) count under ``"no_interpolation"``."""
         used = self.valid if used is None else np.asarray(used, dtype=bool)
         out = {}
         for r in Reason:
@@ -179,7 +179,7 @@ class Samples:
                 out[r.name.lower()] = n
         other = int(np.count_nonzero(~used & (self.reasons == 0)))
         if other:
-            out["other"] = other
+            out["no_interpolation"] = other
         return out
 
 

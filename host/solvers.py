@@ -29,7 +29,7 @@ from .estimators import quantization_term
 from .units import OMEGA_E, DEG, wrap_2pi, wrap_pi
 
 __all__ = ["LatitudeError", "MAX_LATITUDE", "horizontal_earth_rate", "TwoPositionSolution",
-           "two_position", "NPositionSolution", "n_position", "sigma_gyro", "sigma_azimuth_eq6",
+           "two_position", "two_position_from_estimates", "NPositionSolution", "n_position", "sigma_gyro", "sigma_azimuth_eq6",
            "sigma_azimuth_eq8", "eq8_terms"]
 
 #: Largest |latitude| the method is used at, rad: beyond it the horizontal Earth rate is too small.
@@ -94,6 +94,16 @@ def two_position(w1, w2, *, p1, p2, latitude, sigma_w1=None, sigma_w2=None, az0_
     return TwoPositionSolution(azimuth=az0, headings=(h1, h2), sigma_azimuth=sigma, bias=bias,
                                omega_h=omega_h, platform_angles=(float(p1), float(p2)), sine=x,
                                clipped=abs(x) > 1)
+
+
+def two_position_from_estimates(est1, est2, *, p1, p2, latitude, az0_hint=None, scale=1.0):
+    """:func:`two_position` from two :class:`host.estimators.RateEstimate` (made with ``q`` and
+    ``clock_hz``): their rates, and their sigmas from the dwells' own scatter (or the noise
+    model they were given)."""
+    if est1.rate is None or est2.rate is None:
+        raise ValueError("the estimates need q and clock_hz for rates in rad/s")
+    return two_position(est1.rate, est2.rate, p1=p1, p2=p2, latitude=latitude,
+                        sigma_w1=est1.sigma, sigma_w2=est2.sigma, az0_hint=az0_hint, scale=scale)
 
 
 @dataclass(frozen=True)

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from hdl.accumulator import ACC_FLAG_NAMES, RECORD_FLAG_NAMES, N_MAX
+from hdl.accumulator import RECORD_FLAG_NAMES, N_MAX
 from hdl.record import RECORD_DTYPE
 from host.estimators import (NoiseModel, estimate_noise, ordinary_average, moving_average,
                              interpolated_average, optimal, default_m, quantization_term,
                              moving_average_weights, gateware_sums, rate_from_gateware_sums,
                              weights_variance, QUANTIZATION_VAR, ESTIMATORS)
-from host.samples import samples_from_records, k_from_fixed, Reason
+from host.samples import samples_from_records, k_from_fixed
 from sim.accumulator_model import accumulate
 from test_samples import synth_records
 

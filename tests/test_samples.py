@@ -170,6 +170,7 @@ def test_interpolation_refused():
     sm = samples_from_records(rec, bias_cpr=CPR)
     bad = [i for i in range(len(sm)) if not sm.interp_ok[i]]
     assert bad == [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    assert sm.left_out(sm.interp_ok) == {"rlg_stale": 1, "no_interpolation": 9}
 
 
 def test_calibrate_k_exact_without_quantization():

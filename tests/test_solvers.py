@@ -9,6 +9,7 @@ import pytest
 from host.estimators import ordinary_average, QUANTIZATION_VAR, NoiseModel
 from host.samples import samples_from_records
 from host.solvers import (LatitudeError, horizontal_earth_rate, two_position, n_position,
+                          two_position_from_estimates,
                           sigma_gyro, sigma_azimuth_eq6, sigma_azimuth_eq8, eq8_terms)
 from host.units import (OMEGA_E, DEG, ARCSEC, deg_per_h, from_deg_per_h, format_dms,
                         format_arcsec, parse_angle, wrap_2pi, wrap_pi, arcsec, from_arcmin,
@@ -155,7 +156,7 @@ def test_eq8_through_the_chain_monte_carlo():
     clock = 100e6
     rw_var = 1e-11                                   # counts^2 per tick
     az0, p1, p2 = 80 * DEG, 10 * DEG, 190.02 * DEG
-    err, t_dwell = [], []
+    err, t_dwell, sig_data = [], [], []
     to_counts = 1 / (q * clock)
     for _ in range(600):
         bias = float(rng.uniform(-1, 1)) * 5 / 9.6e9 / to_counts    # +-5 counts per dwell
@@ -166,16 +167,31 @@ def test_eq8_through_the_chain_monte_carlo():
                                        phase0=float(rng.random()),
                                        k_true=2_160_000 + float(rng.random()))
             est = ordinary_average(samples_from_records(rec, bias_cpr=16384), q=q, clock_hz=clock)
-            got.append(est.rate)
+            got.append(est)
             t_dwell.append((truth["T"][-1] - truth["T"][0]) / clock)
-        sol = two_position(got[0], got[1], p1=p1, p2=p2, latitude=LAT)
+        sol = two_position(got[0].rate, got[1].rate, p1=p1, p2=p2, latitude=LAT)
         err.append(wrap_pi(sol.azimuth - az0))
+        est_last = got
+        sig_data.append(two_position_from_estimates(got[0], got[1], p1=p1, p2=p2,
+                                                    latitude=LAT).sigma_azimuth)
+    # the same find from the estimates, sigma from each dwell's own residuals: near eq. 8
+    sol = two_position_from_estimates(est_last[0], est_last[1], p1=p1, p2=p2, latitude=LAT)
+    assert sol.azimuth == two_position(est_last[0].rate, est_last[1].rate, p1=p1, p2=p2,
+                                       latitude=LAT).azimuth
     noise = NoiseModel(white_var=QUANTIZATION_VAR, rw_var=rw_var)
     terms = eq8_terms(noise, q=q, clock_hz=clock, n=54)
     assert terms["quantization"] == pytest.approx(math.sqrt(2 / 12) * q)
     pred = sigma_azimuth_eq8(bias=0.0, total_time=2 * float(np.mean(t_dwell)), latitude=LAT,
                              **terms)
     assert float(np.std(err)) == pytest.approx(pred, rel=0.10)
+    # the dwells' own sigma (white 1/12, random walk from the residuals) is conservative: one
+    # dwell's residuals cannot tell a random walk of 1 % of their variance from the rounding
+    # (whose variance depends on the dwell's sub-count step), so the estimate errs high
+    own = math.sqrt(np.mean(np.square(sig_data)))
+    assert 0.95 * pred < own < 3.5 * pred
+    # with the noise model given (e.g. from an Allan calibration) the sigma is eq. 8's
+    given = NoiseModel.from_arw(math.sqrt(rw_var * clock) * q, q=q, clock_hz=clock)
+    assert given.rw_var == pytest.approx(rw_var) and given.white_var == QUANTIZATION_VAR
     # eq. 8 is eq. 6 with eq. 7 at t = T/2
     t = float(np.mean(t_dwell))
     assert pred == pytest.approx(sigma_azimuth_eq6(sigma_gyro(bias=0.0, t=t, **terms),
