@@ -407,8 +407,10 @@ def _kwargs(args, progress):
         return {**_board_kwargs(args), "duration": args.duration, "angle": args.angle, "out": args.out,
                 **common}
     if c == "replay":
-        return {"file": args.file, "recover": args.recover, **_find_kwargs(args),
-                "latitude": args.latitude, "settings": dict(args.settings), **common}
+        kw = {"file": args.file, "recover": args.recover, **_find_kwargs(args),
+              "latitude": args.latitude, "settings": dict(args.settings), **common}
+        del kw["east_angle"]                 # checked to be None: a replay moves no platform
+        return kw
     if c == "allan":
         board = _board_kwargs(args) if args.file is None else {}
         return {"file": args.file, "recover": args.recover, "duration": args.duration, "angle": args.angle,

@@ -179,7 +179,7 @@ def test_other_subcommands_dispatch(procs, tmp_path, monkeypatch):
     assert main(["replay", str(data), "--recover", "--latitude", "45", "-M", "3"]) == 0
     kw = procs.replay.calls[0]
     assert kw["file"] == str(data) and kw["recover"] is True and kw["moving_points"] == 3
-    assert kw["latitude"] == pytest.approx(math.pi / 4) and "device" not in kw
+    assert kw["latitude"] == pytest.approx(math.pi / 4) and "device" not in kw and "east_angle" not in kw
     assert main(["allan", str(data)]) == 0
     assert procs.allan.calls[0]["file"] == str(data) and "device" not in procs.allan.calls[0]
     assert main(["allan", "--sim", "--duration", "3600"]) == 0
