@@ -95,7 +95,9 @@ def interpolated_mark_angle(records):
 
     Returns ``(frac, ok)``: ``frac = rho_mark - rlg_ref`` (counts, float) and whether it is usable:
     edges in the same direction, a reference edge since the previous mark (not ``rlg_stale``),
-    ``0 < t_ref1 - t_ref0``, an extrapolation of at most :data:`MAX_EXTRAPOLATION` periods, and
+    ``0 < t_ref1 - t_ref0``, ``t_mark`` no more than one period before ``t_ref1`` (the RLG's
+    shorter input pipeline lets an edge a tick or two after the mark count as before it) and at
+    most :data:`MAX_EXTRAPOLATION` periods after it, and
     ``rho_mark`` within :data:`INTERP_TOLERANCE` of the count interval of ``rlg_mark``.
     """
     r = np.asarray(records)
@@ -104,8 +106,10 @@ def interpolated_mark_angle(records):
     direction = np.where(r["ref_dir1"] != 0, 1.0, -1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = direction * 4.0 * dt_mark / dt_ref
+    # t_ref1 may lie a tick or two after t_mark: the RLG's input pipeline is shorter than the
+    # bias encoder's, and edges that reach the latch before the mark count as before it
     ok = ((r["ref_dir0"] == r["ref_dir1"]) & (r["rlg_stale"] == 0) & (dt_ref > 0)
-          & (dt_mark >= 0) & (dt_mark <= MAX_EXTRAPOLATION * dt_ref))
+          & (dt_mark >= -dt_ref) & (dt_mark <= MAX_EXTRAPOLATION * dt_ref))
     # rho_mark against the count at the mark: count c covers angles [c, c + 1)
     offset = _wrap32(r["rlg_ref"].astype(np.int64) - r["rlg_mark"].astype(np.int64)) + frac
     ok &= (offset >= -INTERP_TOLERANCE) & (offset <= 1 + INTERP_TOLERANCE)

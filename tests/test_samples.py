@@ -158,6 +158,20 @@ def test_interpolation_against_true_angle():
         assert np.all(np.abs(rel + frac - (rec["rlg_mark"] - rec["rlg_ref"][0] + 0.5)) < 1.1)
 
 
+def test_interpolation_edge_just_after_the_mark():
+    """A reference edge a tick after t_mark (it reached the latch first): extrapolated back."""
+    rec = np.zeros(1, dtype=RECORD_DTYPE)
+    rec["t_ref0"], rec["t_ref1"], rec["t_mark"] = 1000, 1370, 1369
+    rec["rlg_ref"], rec["rlg_mark"] = 4001, 4000
+    rec["ref_dir0"] = rec["ref_dir1"] = 1
+    frac, ok = interpolated_mark_angle(rec)
+    assert ok[0] and frac[0] == pytest.approx(-4 / 370)
+    rec["ref_dir0"] = rec["ref_dir1"] = 0                 # counting down: 4001 + 4/370
+    rec["rlg_mark"] = 4001
+    frac, ok = interpolated_mark_angle(rec)
+    assert ok[0] and frac[0] == pytest.approx(4 / 370)
+
+
 def test_interpolation_refused():
     rec, _ = synth_records(cycles=1)
     rec[2]["ref_dir0"] ^= 1                     # edges in different directions
