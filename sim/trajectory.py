@@ -224,6 +224,24 @@ class TableTrajectory(_AffineRate):
         c = self.first_crossing(t0, t_limit, pos * d, (period or 1 << 80) * d)
         return None if c is None else (c.tick, c.up)
 
+    def next_bias_position(self, t0, t_limit, pos, period=None):
+        """First tick in ``[t0, t_limit)`` at which the bias position becomes ``pos`` (or one
+        ``j*period`` counts from it), from either side, or None."""
+        t = t0
+        while t < t_limit:
+            cands = []
+            for boundary, entering_up in ((pos, True), (pos + 1, False)):
+                c = self.next_bias_crossing(t, t_limit, boundary, period)
+                if c is not None:
+                    cands.append((c[0], c[1] == entering_up))
+            if not cands:
+                return None
+            tick, entering = min(cands)
+            if entering:
+                return tick
+            t = tick + 1
+        return None
+
     def next_bias_change(self, t0, t_limit):
         """First tick in ``[t0, t_limit)`` at which the bias position changes: ``(tick, up)``."""
         return self.next_bias_crossing(t0, t_limit, 0, 1)

@@ -90,11 +90,13 @@ def open_loop_inputs(rng, n):
     return rates, steps, controls
 
 
-def run_closed_loop(p, *, bias_cpr, mark_pos, seed, n, turns=3):
+def run_closed_loop(p, *, bias_cpr, mark_pos, seed, n, turns=3, still_rlg=False):
     """FastCore with a simple sequencer rule: reverse a few ticks after every ``turns``-th
     mark crossed in the drive direction; once, stop for a while before turning."""
     rng = random.Random(seed)
     rates, steps, controls = open_loop_inputs(rng, n)
+    if still_rlg:
+        rates = []
     table, plat = TableTrajectory(p), PlatformTrajectory(p)
     rlg = RlgTrajectory(p, table)
     for t, r in rates:
@@ -155,6 +157,18 @@ def test_closed_loop_against_core_model(seed, bias_cpr):
     assert len({r["plat_pos"] for r in recs}) > 3
     assert {r["ref_dir1"] for r in recs} == {0, 1}
     assert sum(1 for t, e, _ in drive if not e) == 1
+
+
+def test_rlg_standing_still():
+    """No RLG motion at all: every record stale, no reference edge, counts unchanged."""
+    n = 12_000
+    p = params(9, rlg_cpr=0)
+    marks, drive, rates, steps, controls = run_closed_loop(p, bias_cpr=64, mark_pos=0, seed=9, n=n,
+                                                           still_rlg=True)
+    recs, _, _ = compare(p, marks, drive, rates, steps, controls, bias_cpr=64, mark_pos=0, n=n)
+    assert len(recs) > 5
+    assert all(r["rlg_stale"] and r["t_ref1"] == r["t_ref0"] == r["rlg_ref"] == 0 for r in recs)
+    assert {r["rlg_mark"] for r in recs} == {CORE_PARAMS.rlg_init}
 
 
 def creep_to(table, t, value):
@@ -278,3 +292,4 @@ def test_glitches_at_the_mark_and_on_the_rlg():
         last_raw = max(u for u in raw_refs if u < x)
         refs_moved += r["t_ref1"] != CORE_PARAMS.timebase_init + last_raw
     assert shifted >= 2 and refs_moved >= 2, (shifted, refs_moved)
+    assert any(r["rlg_stale"] for r in recs)      # two marks 3 ticks apart, no edge between

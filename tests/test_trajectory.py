@@ -156,6 +156,10 @@ def test_named_searches(seed):
         exp = next(((t, bpos[t] > bpos[t - 1]) for t in range(t0, t1)
                     if (bpos[t - 1] >= target) != (bpos[t] >= target)), None)
         assert table.next_bias_crossing(t0, t1, target) == exp
+        period = rng.choice([None, 1 << k])
+        hit = (lambda b: b == target) if period is None else (lambda b: (b - target) % period == 0)
+        exp = next((t for t in range(t0, t1) if hit(bpos[t]) and not hit(bpos[t - 1])), None)
+        assert table.next_bias_position(t0, t1, target, period) == exp
         exp = next(((t, bpos[t] > bpos[t - 1]) for t in range(t0, t1) if bpos[t] != bpos[t - 1]),
                    None)
         assert table.next_bias_change(t0, t1) == exp
