@@ -233,7 +233,7 @@ def sweep(params, phase, r0, r1, span, steps):
 def test_linear_sweep_through_zero_converges_and_matches_scipy(steps):
     r0, r1 = 6.0 * DEG, -6.0 * DEG  # a reversal's middle at 5000 deg/s^2
     span = (r0 - r1) / (5000.0 * DEG)
-    coarse, fine = lockin_params(adler_substep=0.1), lockin_params(adler_substep=0.05)
+    coarse, fine = lockin_params(), lockin_params(adler_substep=0.25)
     fringe = coarse.fringe
     a = sweep(coarse, 0.3, r0, r1, span, steps)
     b = sweep(fine, 0.3, r0, r1, span, steps)
@@ -252,7 +252,7 @@ def test_whole_reversal_in_one_step_matches_scipy(phase):
     span = (r0 - r1) / (5000.0 * DEG)
     g = 2.0 * math.pi / params.fringe
     effect = adler_reference(params, phase, r0, r1, span) / g - 0.5 * (r0 + r1) * span
-    assert sweep(params, phase, r0, r1, span, 1) == pytest.approx(effect, abs=3e-4 * params.fringe)
+    assert sweep(params, phase, r0, r1, span, 1) == pytest.approx(effect, abs=1e-4 * params.fringe)
 
 
 def test_state_continues_across_calls():

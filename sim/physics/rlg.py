@@ -69,9 +69,9 @@ class RlgParams:
     #: Lock-in rate L of the Adler equation, rad/s (0: no lock-in).
     lock_in: float = _f(0.0, "deg/s")
     #: Width of the finely integrated band, in units of max(L, sqrt(|dd/dt| / g)).
-    adler_band: float = _f(5.0, "1")
+    adler_band: float = _f(8.0, "1")
     #: Largest RK4 sub-step of the fine integration, rad of fringe phase.
-    adler_substep: float = _f(0.1, "rad")
+    adler_substep: float = _f(0.5, "rad")
     #: Readout quadrature imbalance: shift of every odd count boundary, counts (given to the board).
     quad_skew: float = _f(0.0, "count")
 
@@ -105,12 +105,6 @@ def _abs_integral(u0, u1, dt):
     return np.where(same, np.abs(u0 + u1) * 0.5, (u0 * u0 + u1 * u1) / (2.0 * span)) * dt
 
 
-def _omega(d, lock):
-    """Signed mean beat rate sqrt(d^2 - L^2) for |d| > L."""
-    a = np.abs(d)
-    return np.sign(d) * np.sqrt((a - lock) * (a + lock))
-
-
 def _deficit(d, lock):
     """w - d = -sgn(d) L^2 / (|d| + w): the mean lock-in loss at constant rate d."""
     a = np.abs(d)
@@ -119,18 +113,21 @@ def _deficit(d, lock):
 
 def _deficit_integral(d0, d1, dt, lock):
     """Integral of the deficit over steps where d is linear from d0 to d1 (|d| > L, one sign)."""
-    small = np.abs(d1 - d0) <= 1e-3 * np.minimum(np.abs(d0), np.abs(d1))
-    simpson = (_deficit(d0, lock) + 4.0 * _deficit(0.5 * (d0 + d1), lock)
-               + _deficit(d1, lock)) / 6.0
+    out = _deficit(d0, lock)
+    moving = np.flatnonzero(d1 != d0)
+    if moving.size:
+        a, b = d0[moving], d1[moving]
+        small = np.abs(b - a) <= 1e-3 * np.minimum(np.abs(a), np.abs(b))
+        simpson = (out[moving] + 4.0 * _deficit(0.5 * (a + b), lock) + _deficit(b, lock)) / 6.0
 
-    def prim(d):
-        a = np.abs(d)
-        s = a + np.sqrt((a - lock) * (a + lock))
-        return -0.5 * lock * lock * (a / s + np.log(s / lock))
+        def prim(d):
+            m = np.abs(d)
+            s = m + np.sqrt((m - lock) * (m + lock))
+            return -0.5 * lock * lock * (m / s + np.log(s / lock))
 
-    span = np.where(small, 1.0, d1 - d0)
-    exact = (prim(d1) - prim(d0)) / span
-    return np.where(small, simpson, exact) * dt
+        exact = (prim(b) - prim(a)) / np.where(small, 1.0, b - a)
+        out[moving] = np.where(small, simpson, exact)
+    return out * dt
 
 
 def _geometric(d, lock):
@@ -298,7 +295,7 @@ class RlgModel:
         lock, g = self.params.lock_in, self._g
         theta0 = float(_theta_of_psi(self.phase, da, lock))
         integral = 0.5 * (da + db) * span + float(_deficit_integral(
-            np.array(da), np.array(db), span, lock))
+            np.array([da]), np.array([db]), span, lock)[0])
         big = g * integral + float(_geometric(da, lock) - _geometric(db, lock))
         turns = math.floor(big / (2.0 * math.pi))
         theta1 = theta0 + (big - 2.0 * math.pi * turns)
