@@ -217,8 +217,11 @@ class FastCore:
     def next_mark(self, table, rlg, platform, *, until, controls=None):
         """The next mark latched in a cycle ``<= until``, or None (then the search resumes from
         there on the next call). Every input of the trajectories must be final for the cycles
-        before ``until``. ``controls(cycle) -> (plat_moving, seq_state)`` (e.g. a
-        :class:`ControlSchedule`); None means both 0."""
+        before ``until``; after a mark is returned, inputs may still be changed for cycles
+        ``>= mark.cycle`` (the record looked no further than ``mark.cycle - 4``), so a caller
+        may search with a far ``until`` and react to each mark (a sequencer reversing the
+        table). ``controls(cycle) -> (plat_moving, seq_state)`` (e.g. a
+        :class:`ControlSchedule`), evaluated at ``mark.cycle``; None means both 0."""
         t_hi = until - self.lat["bias"] + 1        # crossings at pin ticks < t_hi
         if until <= self._quiet() + self.lat["bias"]:
             return None
