@@ -37,6 +37,11 @@ def test_encoder_counts_and_index():
     assert m.encoder_position(angles).tolist() == [100, 100, 101, 99, 2**20 + 100, 2**21 + 100]
     assert m.index_high(np.array([100, 101, 2**21 + 100, 99])).tolist() == [True, False, True,
                                                                            False]
+    # Fractional positions (the emulator's 2^-32-count accumulator) back to angles.
+    assert m.counts_to_angle(np.array([100.0, 101.5, 2**20 + 100])) == pytest.approx(
+        [0.0, 1.5 * count, math.pi])
+    assert m.params.counts_per_step == pytest.approx(2**21 / 288000)
+    assert m.encoder_position(m.steps_to_angle(288000 // 4) + 1e-12) == 2**19 + 100
 
 
 def test_graduation_error_is_a_sum_of_harmonics():

@@ -70,6 +70,11 @@ class PlatformParams:
         """Encoder counts per platform revolution."""
         return 1 << self.encoder_cpr_log2
 
+    @property
+    def counts_per_step(self):
+        """Encoder counts per microstep (the emulator's plat_step_inc is this times 2^32)."""
+        return self.counts_per_rev / self.steps_per_rev
+
 
 class PlatformModel:
     """Platform kinematics and pointing; ``zero_azimuth`` (rad) is the true azimuth of angle 0."""
@@ -91,6 +96,11 @@ class PlatformModel:
         """Raw encoder position (counts, unwrapped): ``floor(angle cpr / 2 pi) + index_pos``."""
         return (np.floor(np.asarray(angle, dtype=float) * self.params.counts_per_rev
                          / (2.0 * math.pi)).astype(np.int64) + self.params.index_pos)
+
+    def counts_to_angle(self, counts):
+        """Platform angle (rad) at raw encoder position ``counts`` (may be fractional)."""
+        return ((np.asarray(counts, dtype=float) - self.params.index_pos)
+                * (2.0 * math.pi / self.params.counts_per_rev))
 
     def index_high(self, position):
         """Whether the index is high at raw encoder ``position``."""
