@@ -45,7 +45,7 @@ class NoBoard(NfError):
     """No board found."""
     exit_code = 3
     hint = ("connect the board by USB and check that it is powered and programmed with the "
-            "instrument bitstream; give its URL with --url (ftdi://..., socket://host:port or a "
+            "instrument bitstream; give its URL with --device (ftdi://..., socket://host:port or a "
             "serial device path), or run with --sim")
 
 
