@@ -11,7 +11,7 @@ from amaranth import Module, Signal, Cat, Const
 from amaranth.lib import wiring, cdc
 from amaranth.lib.wiring import In, Out
 
-from .accumulator import MovingAverageAccumulator
+from .accumulator import MovingAverageAccumulator, SUM_NAMES
 from .core import AcquisitionCore, PIN_NAMES
 from .link import Link
 from .motion import PlatformMotion
@@ -28,6 +28,8 @@ __all__ = ["InstrumentParams", "Instrument", "INPUT_PINS", "OUTPUT_PINS"]
 INPUT_PINS = ("estop", "plat_fault", "bias_fault")
 #: Motor outputs.
 OUTPUT_PINS = ("plat_step", "plat_dir", "plat_en", "bias_dir", "bias_en")
+#: The accumulator's sums, read from its memory (hdl.accumulator.SUM_NAMES order).
+ACC_REGISTERS = tuple(f"ACC_{name.upper()}" for name in SUM_NAMES)
 
 
 @dataclass(frozen=True)
@@ -86,7 +88,7 @@ class Instrument(wiring.Component):
         m.submodules.seq = seq = BiasSequencer()
         m.submodules.motion = motion = PlatformMotion(step_width=p.step_width)
         m.submodules.acc = acc = MovingAverageAccumulator()
-        m.submodules.regs = regs = RegisterFile()
+        m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)
         m.submodules.link = link = Link()
         m.submodules.uart_rx = urx = UARTReceiver(divisor=p.uart_divisor)
         m.submodules.uart_tx = utx = UARTTransmitter(divisor=p.uart_divisor)
@@ -144,6 +146,8 @@ class Instrument(wiring.Component):
             acc.start.eq(cmd[Command.ACC_START.bit_length() - 1]),
             acc.n.eq(regs.acc_n), acc.m.eq(regs.acc_m), acc.k_fixed.eq(regs.acc_k),
             acc.bias_cpr.eq(regs.bias_cpr),
+            acc.r_en.eq(regs.ext_r_en), acc.r_sel.eq(regs.ext_r_sel),
+            regs.ext_r_data.eq(acc.r_data),
         ]
 
         # sequence number of the accumulator dwell's first mark
@@ -198,9 +202,6 @@ class Instrument(wiring.Component):
             "ACC_STATUS": Cat(acc.busy, acc.done, acc.count, Const(0, 16 - 2 - len(acc.count)),
                               acc.flags.as_value()),
             "ACC_FIRST_SEQ": acc_first_seq,
-            "ACC_SUM_A": acc.sum_a, "ACC_SUM_D": acc.sum_d,
-            "ACC_START_A": acc.start_a, "ACC_END_A": acc.end_a,
-            "ACC_START_D": acc.start_d, "ACC_END_D": acc.end_d,
             "FAULT_STATUS": fault_status,
             "LINK_FRAMES_OK": link.frames_ok, "LINK_CRC_ERRORS": link.crc_errors,
             "LINK_FRAMING_ERRORS": link.framing_errors,
@@ -210,7 +211,7 @@ class Instrument(wiring.Component):
         for reg in REGISTERS:
             if reg.name in status:
                 m.d.comb += getattr(regs, reg.name.lower()).eq(status[reg.name])
-            elif reg.access.value == "ro":
+            elif reg.access.value == "ro" and reg.name not in ACC_REGISTERS:
                 raise AssertionError(f"status register {reg.name} is not connected")
 
         m.d.comb += self.leds.eq(Cat(inputs["estop"], motion.fault, seq.fault, core.index_seen,

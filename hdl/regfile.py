@@ -2,7 +2,9 @@
 
 Each register becomes a port named after it in lower case: ``ro`` registers are inputs (status
 from the gateware), ``rw`` registers outputs holding what the host wrote, ``cmd`` registers outputs
-pulsing for one cycle per write. The link reaches them through a word bus.
+pulsing for one cycle per write. The link reaches them through a word bus. Registers named in
+``external`` have no port: they are read from a memory outside (``ext_*``, one whole register
+per read, the cycle after the request), e.g. the accumulator's sums in block RAM.
 """
 
 from amaranth import Module, Signal, Cat, Mux, Array
@@ -38,15 +40,33 @@ class RegisterFile(wiring.Component):
     w_en, w_data : In(1), In(32)
         Write strobe and data: ``rw`` words take the data (bits beyond the width are dropped),
         ``cmd`` registers pulse the written bits in the next cycle, ``ro`` words ignore it.
+
+    External read (only with ``external``, a tuple of ``ro`` register names)
+    ------------------------------------------------------------------------
+    ext_r_en, ext_r_sel : Out(1), Out(range(len(external)))
+        A word of ``external[ext_r_sel]`` is read (in the cycle of ``r_en``).
+    ext_r_data : In(32 * words)
+        That register's whole value, the cycle after ``ext_r_en``.
     """
 
-    def __init__(self, *, regs=REGISTERS):
+    def __init__(self, *, regs=REGISTERS, external=()):
         self.regs = regs
+        self.external = tuple(external)
+        for name in self.external:
+            if regs[name].access is not Access.RO:
+                raise ValueError(f"external register {name} is not ro")
         members = {
             "addr": In(range(regs.size)), "r_en": In(1), "r_data": Out(32),
             "w_en": In(1), "w_data": In(32),
         }
+        if self.external:
+            members.update({
+                "ext_r_en": Out(1), "ext_r_sel": Out(range(len(self.external))),
+                "ext_r_data": In(32 * max(regs[name].words for name in self.external)),
+            })
         for reg in regs:
+            if reg.name in self.external:
+                continue
             if reg.access is Access.RO:
                 members[port_name(reg)] = In(reg.width)
             elif reg.access is Access.RW:
@@ -63,28 +83,33 @@ class RegisterFile(wiring.Component):
 
         # One shadow for all wide ro registers: reading the first word of one latches its other
         # words and makes it the shadow's owner; reading a later word of the owner returns the
-        # shadow, of any other register the live value.
+        # shadow, of any other register the live value. Whether a read is the shadow's is
+        # decided with the address and picked after the group multiplexers.
         wide = [reg for reg in self.regs if reg.access is Access.RO and reg.words > 1]
-        shadow = Signal(32 * max((reg.words - 1 for reg in wide), default=1))
+        shadow_words = max((reg.words - 1 for reg in wide), default=1)
+        shadow = Signal(32 * shadow_words)
         owner = Signal(range(len(wide) + 1), init=len(wide))
+        ext = [self.regs[name] for name in self.external]
 
         # Reads in two stages: a 16-word group's mux, then the group.
         words = {}
         for reg in self.regs:
-            if reg.access is Access.CMD:
+            if reg.access is Access.CMD or reg in ext:
                 continue
             port = getattr(self, port_name(reg))
             padded = Cat(port, Signal(reg.words * 32 - reg.width))
             for k in range(reg.words):
-                live = padded[32 * k:32 * (k + 1)]
-                if reg in wide and k > 0:
-                    live = Mux(owner == wide.index(reg), shadow[32 * (k - 1):32 * k], live)
-                words[reg.address + k] = live
+                words[reg.address + k] = padded[32 * k:32 * (k + 1)]
         n_groups = (self.regs.size + 15) // 16
         groups = [Signal(32, name=f"group{g}") for g in range(n_groups)]
         high = Signal(range(n_groups))
+        sh_hit = Signal()                       # the word read is the shadow's word sh_k
+        sh_k = Signal(range(shadow_words))
+        ext_hit = Signal()                      # the word read is word ext_k of an external one
+        ext_k = Signal(range(max((reg.words for reg in ext), default=1)))
+        ext_first = Signal()                    # ... its first word: latch the others
         with m.If(self.r_en):
-            m.d.sync += high.eq(self.addr[4:])
+            m.d.sync += [high.eq(self.addr[4:]), sh_hit.eq(0), ext_hit.eq(0), ext_first.eq(0)]
             for g, group in enumerate(groups):
                 with m.Switch(self.addr[:4]):
                     for i in range(16):
@@ -93,18 +118,39 @@ class RegisterFile(wiring.Component):
                                 m.d.sync += group.eq(words[16 * g + i])
                     with m.Default():
                         m.d.sync += group.eq(0)
-            for reg in wide:
+            for index, reg in enumerate(wide):
                 with m.If(self.addr == reg.address):
-                    port = getattr(self, port_name(reg))
-                    m.d.sync += [shadow.eq(port[32:]), owner.eq(wide.index(reg))]
-        m.d.sync += self.r_data.eq(Array(groups)[high])
+                    m.d.sync += owner.eq(index)
+                    if reg in ext:
+                        m.d.sync += ext_first.eq(1)
+                    else:
+                        m.d.sync += shadow.eq(getattr(self, port_name(reg))[32:])
+                for k in range(1, reg.words):
+                    with m.If((self.addr == reg.address + k) & (owner == index)):
+                        m.d.sync += [sh_hit.eq(1), sh_k.eq(k - 1)]
+            for index, reg in enumerate(ext):
+                for k in range(reg.words):
+                    with m.If(self.addr == reg.address + k):
+                        m.d.comb += [self.ext_r_en.eq(1), self.ext_r_sel.eq(index)]
+                        m.d.sync += [ext_hit.eq(1), ext_k.eq(k)]
+        if ext:
+            # the external register's other words, the cycle after its first word was read
+            # (unless the first word of an internal wide register is read now: the later wins)
+            with m.If(ext_first & ~(self.r_en & Cat(self.addr == reg.address
+                                                    for reg in wide if reg not in ext).any())):
+                m.d.sync += shadow.eq(self.ext_r_data[32:32 * (1 + shadow_words)])
+            ext_word = self.ext_r_data.word_select(ext_k, 32)
+        else:
+            ext_word = 0
+        m.d.sync += self.r_data.eq(Mux(sh_hit, shadow.word_select(sh_k, 32),
+                                       Mux(ext_hit, ext_word, Array(groups)[high])))
 
         with m.If(self.w_en):
             with m.Switch(self.addr):
                 for reg in self.regs:
-                    port = getattr(self, port_name(reg))
                     if reg.access is Access.RO:
                         continue
+                    port = getattr(self, port_name(reg))
                     for k in range(reg.words):
                         lo, hi = 32 * k, min(32 * (k + 1), reg.width)
                         with m.Case(reg.address + k):
