@@ -41,6 +41,7 @@ class Instrument:
     steps_per_count: float      #: platform motor steps per encoder count
     move_time: float            #: duration of a 180° platform move, s
     samples: int                #: default samples per fine position
+    arw: float = 0.0            #: angle random walk from the gyro's description, rad/sqrt(s)
 
     @classmethod
     def from_preset(cls, preset):
@@ -49,7 +50,7 @@ class Instrument:
                    bias_cpr=t.counts_per_rev, turns=t.turns, plat_cpr=p.counts_per_rev,
                    steps_per_count=p.steps_per_rev / p.counts_per_rev,
                    move_time=preset.procedure.platform_move_time,
-                   samples=preset.procedure.samples_per_position)
+                   samples=preset.procedure.samples_per_position, arw=r.arw)
 
     def profile(self):
         """A platform profile that turns 180° in about ``move_time``: 1/8 of it ramping each way."""
@@ -157,23 +158,42 @@ def open_session(*, device=None, sim=False, preset=None, seed=None, settings=Non
     return Session(board, inst, latitude=latitude, truth=truth, writer=writer, progress=progress)
 
 
-def _estimate(records, inst, *, estimator, m, clock_hz, k=None):
+def _still_start(samples):
+    """Index of the first sample after which the platform is still (both ends not moving)."""
+    moving = (samples.records["plat_moving"][:-1] | samples.records["plat_moving"][1:]) != 0
+    bad = np.nonzero(moving | (samples.records["first"][1:] != 0))[0]
+    return int(bad[-1]) + 1 if len(bad) else 0
+
+
+def _estimate(records, inst, *, estimator, m, clock_hz, k=None, cycles=None):
     samples = samples_from_records(records, bias_cpr=inst.bias_cpr)
-    samples = select_dwell(samples, turns=inst.turns)
+    samples = select_dwell(samples, turns=inst.turns, start=_still_start(samples), cycles=cycles)
     if k is None:
         k = calibrate_k(samples).k
     fn = est.ESTIMATORS[estimator]
     kw = {"m": m} if estimator == "moving" else {}
-    return fn(samples, k=k, q=inst.q, clock_hz=clock_hz, **kw), samples
+    noise = est.NoiseModel.from_arw(inst.arw, q=inst.q, clock_hz=clock_hz) if inst.arw > 0 else None
+    return fn(samples, k=k, q=inst.q, clock_hz=clock_hz, noise=noise, **kw), samples
+
+
+def _cycles(n_samples, inst):
+    """Whole bias cycles for a dwell of ``n_samples`` revolutions (the reversal samples, a few
+    tens of milliseconds each, come on top: the paper's 48 samples are 3 cycles of 8 + 8)."""
+    return max(1, round(n_samples / (2 * inst.turns)))
 
 
 def _dwell(session, n_samples, label):
     """Records of one still dwell of at least ``n_samples`` samples, rounded up to whole bias
     cycles, after the platform has settled."""
     period = cycle_length(session.inst.turns)
-    cycles = max(1, math.ceil(n_samples / period))
+    cycles = _cycles(n_samples, session.inst)
     session.event("dwell_start", label=label, cycles=cycles)
-    recs = session.wait_records(cycles * period + period + 2)
+    recs = session.wait_records(cycles * period + 1)
+    while True:
+        smp = samples_from_records(recs, bias_cpr=session.inst.bias_cpr)
+        if len(smp) - _still_start(smp) >= cycles * period:
+            break
+        recs = np.concatenate([recs, session.wait_records(1)])
     session.event("dwell_end", label=label, records=len(recs))
     return recs, cycles
 
@@ -185,9 +205,9 @@ def _coarse(session, *, estimator, progress):
         if progress:
             progress.step(i, len(angles) + 2, "coarse find")
         session.move_to(a)
-        recs, _ = _dwell(session, cycle_length(session.inst.turns), f"coarse{i}")
+        recs, _ = _dwell(session, 2 * session.inst.turns, f"coarse{i}")
         e, smp = _estimate(recs, session.inst, estimator=estimator, m=None,
-                           clock_hz=session.clock_hz)
+                           clock_hz=session.clock_hz, cycles=1)
         w.append(e.rate)
         s.append(e.sigma)
         p.append(platform_angle(smp, plat_cpr=session.inst.plat_cpr))
@@ -202,16 +222,18 @@ def fine_find(session, *, az0, estimator="moving", samples=None, moving_points=N
     n = samples or inst.samples
     if p1 is None:
         p1 = (math.pi / 2 - az0) % _TWO_PI          # sensitive axis to east
-    rates, angles, ests = [], [], []
+    rates, angles, ests, dwells = [], [], [], []
     for i, p in enumerate((p1, p1 + math.pi)):
         if progress:
             progress.step(4 + i, 6, "fine find")
         session.move_to(p)
         recs, _ = _dwell(session, n, f"fine{i + 1}")
         e, smp = _estimate(recs, inst, estimator=estimator, m=moving_points,
-                           clock_hz=session.clock_hz)
+                           clock_hz=session.clock_hz, cycles=_cycles(n, inst))
         ests.append(e)
+        dwells.append(recs)
         angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
+    session.last_dwells = dwells
     if min(e.used for e in ests) < 4:
         raise FindFailed(f"too few good samples ({[e.used for e in ests]}) for a find",
                          hint="check the records' flags (decoder errors, platform moving)")
@@ -219,6 +241,18 @@ def fine_find(session, *, az0, estimator="moving", samples=None, moving_points=N
                        latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
                        az0_hint=az0)
     return sol, ests, angles
+
+
+def compare_estimators(session, dwells, angles, *, az0, moving_points=None, cycles=None):
+    """The azimuth of every estimator on the same two dwells: ``{name: azimuth}``."""
+    out = {}
+    for name in est.ESTIMATORS:
+        pair = [_estimate(r, session.inst, estimator=name, m=moving_points,
+                          clock_hz=session.clock_hz, cycles=cycles)[0] for r in dwells]
+        sol = two_position(pair[0].rate, pair[1].rate, p1=angles[0], p2=angles[1],
+                           latitude=session.latitude, az0_hint=az0)
+        out[name] = sol.azimuth
+    return out
 
 
 def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None):

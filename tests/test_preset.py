@@ -30,7 +30,7 @@ def test_paper_preset_is_design_section_5():
     assert p.table.turns == 8
     assert p.table.accel == pytest.approx(5000 * DEG)
     assert p.table.counts_per_rev == 16384
-    assert p.platform.counts_per_rev == 2**21
+    assert p.platform.counts_per_rev == 2**19     # at most one count per step (emulator)
     assert p.board.clock_hz == 100_000_000
     assert p.procedure.samples_per_position == 48
     assert p.procedure.platform_move_time == 8.0
