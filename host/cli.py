@@ -236,6 +236,7 @@ _EPILOGS = {
   nf-host load build/ulx3s-25f-instrument/top.bit --flash""",
     "sim-board": """examples:
   nf-host sim-board                              # serves socket://127.0.0.1:9400
+  nf-host sim-board --listen 127.0.0.1:9401      # another loopback port
   nf-host sim-board --port 0 --preset paper --seed 3 --heading 123.4 --json
   nf-host find --device socket://127.0.0.1:9400  # in another terminal""",
 }
@@ -303,6 +304,8 @@ exit status:
                    help="bitstream variant when no BITSTREAM is given (default instrument)")
     p.add_argument("--flash", action="store_true", help="write the configuration flash, not SRAM")
     p = add("sim-board", "serve the simulated board on TCP for --device socket://...", [basic])
+    p.add_argument("--listen", metavar="HOST:PORT", default=None,
+                   help="address and port to listen on, loopback only (e.g. 127.0.0.1:9400)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=_port, default=DEFAULT_SIM_PORT,
                    help=f"TCP port (default {DEFAULT_SIM_PORT}; 0 picks a free one)")
@@ -420,6 +423,9 @@ def _kwargs(args, progress):
     if c == "load":
         return {"bitstream": args.bitstream, "board": args.board, "variant": args.variant,
                 "flash": args.flash, **common}
+    if c == "sim-board" and args.listen is not None:
+        from sim.server import parse_listen
+        args.host, args.port = parse_listen(args.listen)
     if c == "sim-board":
         def ready(url):
             if args.json:

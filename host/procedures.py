@@ -420,10 +420,12 @@ def replay(*, file, recover=False, estimator="moving", samples=None, moving_poin
     if preset is None:
         raise NfError(f"{file}: no preset in the header; cannot interpret the records")
     inst = Instrument.from_preset(preset)
-    lat = latitude if latitude is not None else header.get("latitude")
+    lat = latitude
+    if lat is None and header.get("latitude") is not None:
+        lat = header["latitude"]["rad"]
     if lat is None:
         raise UsageError("the file has no latitude; give --latitude")
-    clock = (header.get("board") or {}).get("clock_hz") or preset.board.clock_hz
+    clock = _clock_of(header, preset)
     dwells = _dwells_from_events(records, events)
     fine = [d for d in dwells if d[0].startswith("fine")]
     if len(fine) < 2:
@@ -440,6 +442,12 @@ def replay(*, file, recover=False, estimator="moving", samples=None, moving_poin
     session = Session(None, inst, latitude=lat,
                       truth=(header.get("metadata") or {}).get("truth"))
     return _result(sol, ests, angles, session)
+
+
+def _clock_of(header, preset):
+    board = header.get("board") or {}
+    ident = board.get("identification") or board.get("info") or board
+    return ident.get("clock_hz") or preset.board.clock_hz
 
 
 def _dwells_from_events(records, events):
@@ -471,7 +479,7 @@ def allan(*, file=None, recover=False, duration=None, angle=None, out=None, devi
     data = read_datafile(file, recover=recover)
     preset = Preset.from_dict(data.header["preset"])
     inst = Instrument.from_preset(preset)
-    clock = (data.header.get("board") or {}).get("clock_hz") or preset.board.clock_hz
+    clock = _clock_of(data.header, preset)
     smp = samples_from_records(data.records, bias_cpr=inst.bias_cpr)
     k = calibrate_k(smp).k
     use = (smp.reasons == 0) & (smp.s != 0)

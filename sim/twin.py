@@ -124,11 +124,11 @@ def make_board(preset="paper", *, seed=None, overrides=None, fast_moves=True, id
     return SimBoard(InstrumentModel(setup), idle_limit=idle_limit)
 
 
-def board_from_options(*, preset="paper", seed=None, settings=None, latitude=None, heading=None,
+def board_from_options(*, preset=None, seed=None, settings=None, latitude=None, heading=None,
                        **_ignored):
-    """The board ``nf-host sim-board`` / ``--sim`` serve: preset name or path, seed, ``--set``
-    overrides (``{"rlg.arw": "2e-4"}`` or ``["rlg.arw=2e-4"]``), optional latitude (deg) and
-    true azimuth of the platform zero (deg)."""
+    """The board ``nf-host sim-board`` serves: preset name or path (default "paper"), seed,
+    ``--set`` overrides (``{"rlg.arw": "2e-4"}`` or ``["rlg.arw=2e-4"]``, preset units), optional
+    latitude and true azimuth of the platform zero (rad, as the CLI gives them)."""
     overrides = {}
     if isinstance(settings, dict):
         overrides.update(settings)
@@ -139,7 +139,7 @@ def board_from_options(*, preset="paper", seed=None, settings=None, latitude=Non
                 raise ValueError(f"--set expects KEY=VALUE, not {item!r}")
             overrides[key.strip()] = value.strip()
     if latitude is not None:
-        overrides["site.latitude"] = latitude
+        overrides["site.latitude"] = math.degrees(latitude)
     if heading is not None:
-        overrides["site.zero_azimuth"] = heading
-    return make_board(preset, seed=seed, overrides=overrides)
+        overrides["site.zero_azimuth"] = math.degrees(heading)
+    return make_board(preset or "paper", seed=seed, overrides=overrides)

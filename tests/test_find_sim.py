@@ -1,0 +1,48 @@
+"""`nf-host find` end to end against the twin: in-process (--sim) and over the loopback TCP server,
+the result against the twin's truth, the raw data file and its replay."""
+
+import json
+import math
+import threading
+
+import pytest
+
+from host.cli import main
+from host.datafile import read_datafile
+from sim.server import BoardServer
+from sim.twin import board_from_options
+
+ARCSEC = math.pi / 180 / 3600
+
+
+def _json(capsys, argv):
+    code = main(argv)
+    out = capsys.readouterr().out
+    return code, json.loads(out)
+
+
+def test_find_sim_json_against_truth_and_replay(tmp_path, capsys):
+    raw = tmp_path / "find.nfr"
+    code, doc = _json(capsys, ["find", "--sim", "--seed", "11", "--json", "--out", str(raw)])
+    assert code == 0, doc
+    err = (doc["azimuth_rad"] - doc["true_azimuth_rad"] + math.pi) % (2 * math.pi) - math.pi
+    sigma = doc["azimuth_sigma_rad"]
+    assert 3 * ARCSEC < sigma < 60 * ARCSEC
+    assert abs(err) < 4 * sigma
+    data = read_datafile(raw)
+    assert data.complete and len(data.records) > 100
+    assert {"dwell_start", "dwell_end", "platform_move"} <= {e["type"] for e in data.events}
+    code, again = _json(capsys, ["replay", str(raw), "--json"])
+    assert code == 0, again
+    assert again["azimuth_rad"] == pytest.approx(doc["azimuth_rad"], abs=1e-12)
+
+
+def test_find_over_loopback_tcp(capsys):
+    server = BoardServer(lambda: board_from_options(seed=5), "127.0.0.1", 0)
+    server.start()
+    try:
+        code, doc = _json(capsys, ["find", "--device", server.url, "--latitude", "28.2", "--json"])
+    finally:
+        server.close()
+    assert code == 0, doc
+    assert abs((doc["azimuth_deg"] - 47.25 + 180) % 360 - 180) < 60 / 3600
