@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 BOARD  ?= ulx3s-25f
 
-.PHONY: install test sim bitstream clean
+.PHONY: install test sim bitstream find clean
 
 install: $(STAMP)
 
@@ -27,6 +27,10 @@ sim: install
 VARIANT ?= bringup
 bitstream: install
 	$(PY) -m hdl.build $(BOARD) --variant $(VARIANT)
+
+## a whole north find (coarse + east-west fine) against the twin: make find [ARGS="--seed 3 --json"]
+find: install
+	$(VENV)/bin/nf-host find --sim $(ARGS)
 
 clean:
 	rm -rf build
