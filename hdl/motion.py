@@ -192,10 +192,18 @@ class PlatformMotion(wiring.Component):
         m.d.comb += moved.eq(self.position != pos_prev)
 
         # --- NCO and step decisions ---
-        main, moving = Signal(), Signal()
+        # ``main`` and ``in_approach`` are decodes of ``state`` kept in registers of their own
+        # (written with every state change, see ``goto``): the NCO adder and the step decision
+        # then start from a flip-flop beside them, not from the state register, which also feeds
+        # the status read-back.
+        main, in_approach, moving = Signal(), Signal(), Signal()
+
+        def goto(new):
+            return [state.eq(new), main.eq(new in (S.ACCEL, S.CRUISE, S.DECEL)),
+                    in_approach.eq(new == S.APPROACH)]
+
         m.d.comb += [
-            main.eq((state == S.ACCEL) | (state == S.CRUISE) | (state == S.DECEL)),
-            moving.eq(main | (state == S.APPROACH) | (state == S.SETTLING)),
+            moving.eq(main | in_approach | (state == S.SETTLING)),
             self.moving.eq(moving),
         ]
         inc, phase = Signal(W), Signal(32)
@@ -207,7 +215,7 @@ class PlatformMotion(wiring.Component):
         fire_main, app_carry, want = Signal(), Signal(), Signal()
         m.d.comb += [
             fire_main.eq(main & carry & (remaining != 0)),
-            app_carry.eq((state == S.APPROACH) & ~within & carry),
+            app_carry.eq(in_approach & ~within & carry),
             want.eq(up ^ self.dir_invert),
         ]
 
@@ -249,18 +257,18 @@ class PlatformMotion(wiring.Component):
             with m.If(self.clear):
                 m.d.sync += [self.fault_cause.eq(level_causes), self.fault.eq(level_causes != 0)]
                 with m.If(level_causes == 0):
-                    m.d.sync += state.eq(S.IDLE)
+                    m.d.sync += goto(S.IDLE)
             with m.Else():
                 m.d.sync += self.fault_cause.eq(self.fault_cause | level_causes)
         with m.Elif(causes != 0):
-            m.d.sync += [state.eq(S.FAULT), self.fault.eq(1), self.enable.eq(0),
+            m.d.sync += [*goto(S.FAULT), self.fault.eq(1), self.enable.eq(0),
                          self.settled.eq(0), self.fault_cause.eq(self.fault_cause | causes)]
         with m.Elif(self.stop):
             with m.If(state != S.IDLE):
-                m.d.sync += [state.eq(S.IDLE), self.enable.eq(0)]
+                m.d.sync += [*goto(S.IDLE), self.enable.eq(0)]
         with m.Elif(self.go & ((state == S.IDLE) | (state == S.DONE))):
             m.d.sync += [
-                state.eq(S.ACCEL), self.enable.eq(1), self.settled.eq(0),
+                *goto(S.ACCEL), self.enable.eq(1), self.settled.eq(0),
                 remaining.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps)),
                 inc.eq(vapp2), phase.eq(0), n_acc.eq(0), self.steps_issued.eq(0), clamped.eq(0),
                 timer.eq(1), follow_cnt.eq(0),
@@ -288,14 +296,14 @@ class PlatformMotion(wiring.Component):
                     with m.If(state == S.DECEL):
                         m.d.sync += inc.eq(Mux(inc <= lo2, vapp2, inc - acc2))
                     with m.If(remaining == 0):
-                        m.d.sync += [state.eq(S.APPROACH), phase.eq(0)]
+                        m.d.sync += [*goto(S.APPROACH), phase.eq(0)]
                     with m.Elif((state != S.DECEL) & (remaining <= n_acc)):
-                        m.d.sync += state.eq(S.DECEL)
+                        m.d.sync += goto(S.DECEL)
                     with m.Elif((state == S.ACCEL) & clamped):
-                        m.d.sync += state.eq(S.CRUISE)
+                        m.d.sync += goto(S.CRUISE)
                 with m.Case(S.APPROACH):
                     with m.If(within):
-                        m.d.sync += [state.eq(S.SETTLING), settle_rem.eq(self.settle_ticks),
+                        m.d.sync += [*goto(S.SETTLING), settle_rem.eq(self.settle_ticks),
                                      phase.eq(0)]
                     with m.Else():
                         m.d.sync += phase.eq(nco_sum[:32])
@@ -303,9 +311,9 @@ class PlatformMotion(wiring.Component):
                             m.d.sync += [self.dir.eq(want), phase.eq(0)]
                 with m.Case(S.SETTLING):
                     with m.If(~within):
-                        m.d.sync += state.eq(S.APPROACH)
+                        m.d.sync += goto(S.APPROACH)
                     with m.Elif(settle_rem <= 1):
-                        m.d.sync += [state.eq(S.DONE), self.settled.eq(1)]
+                        m.d.sync += [*goto(S.DONE), self.settled.eq(1)]
                     with m.Else():
                         m.d.sync += settle_rem.eq(settle_rem - 1)
         return m
