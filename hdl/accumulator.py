@@ -153,7 +153,10 @@ class MovingAverageAccumulator(wiring.Component):
     the latest strobe (plus two per read in between), in particular whenever ``done`` is high.
     """
 
-    def __init__(self):
+    def __init__(self, *, registered_operand=True):
+        #: Register the adder's operand (chosen in the read cycle, used in the write cycle): a
+        #: shorter path for fast clocks, 98 more flip-flops. Same results, same cycles.
+        self.registered_operand = registered_operand
         super().__init__({
             "start": In(1), "n": In(N_WIDTH), "m": In(N_WIDTH),
             "k_fixed": In(signed(K_WIDTH)), "bias_cpr": In(PHASE_WIDTH),
@@ -283,6 +286,12 @@ class MovingAverageAccumulator(wiring.Component):
                 m.d.comb += [y.eq(Mux(c_pos, ~k_ext, k_ext)), cin.eq(c_pos)]
             with m.Default():
                 m.d.comb += y.eq(res_r)
+        if self.registered_operand:
+            # y, cin and split depend on the step and on registers that hold from a step's read
+            # cycle to its write cycle: last cycle's values are this cycle's
+            y_r, cin_r, split_r = Signal(W), Signal(), Signal()
+            m.d.sync += [y_r.eq(y), cin_r.eq(cin), split_r.eq(split)]
+            y, cin, split = y_r, cin_r, split_r
         lo = Signal(TIMEBASE_WIDTH + 1)
         hi = Signal(COUNT_WIDTH)
         res = Signal(W)

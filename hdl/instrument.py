@@ -43,6 +43,8 @@ class InstrumentParams:
     core: CoreParams = field(default_factory=CoreParams)
     #: Width of a platform step pulse, ticks.
     step_width: int = 100
+    #: Register the accumulator's adder operand (hdl.accumulator; for fast clocks).
+    acc_registered_operand: bool = True
     #: BOARD_FLAGS value.
     board_flags: int = 0
     #: BUILD_HASH value (64 bits; see hdl.build).
@@ -87,7 +89,8 @@ class Instrument(wiring.Component):
         m.submodules.core = core = AcquisitionCore(params=p.core)
         m.submodules.seq = seq = BiasSequencer()
         m.submodules.motion = motion = PlatformMotion(step_width=p.step_width)
-        m.submodules.acc = acc = MovingAverageAccumulator()
+        m.submodules.acc = acc = MovingAverageAccumulator(
+            registered_operand=p.acc_registered_operand)
         m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)
         m.submodules.link = link = Link()
         m.submodules.uart_rx = urx = UARTReceiver(divisor=p.uart_divisor)

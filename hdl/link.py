@@ -15,6 +15,9 @@ from .framing import CONTENT_LAYOUT, Deframer, Framer, BUFFER_DEPTH
 from .protocol import PROTOCOL_VERSION, FrameType, ErrorCode, MAX_BURST
 from .record import RECORD_LAYOUT, RECORD_BYTES
 from .registers import REGISTERS
+from .regfile import READ_LATENCY
+
+assert READ_LATENCY == 3, "the executor's READ_WAIT states assume a read latency of 3"
 
 __all__ = ["Link"]
 
@@ -57,7 +60,7 @@ class Link(wiring.Component):
     tx : Out(stream.Signature(8))
         Bytes to the UART transmitter.
     addr, r_en, r_data, w_en, w_data
-        Register bus (see :class:`hdl.regfile.RegisterFile`; read data two cycles after r_en).
+        Register bus (see :class:`hdl.regfile.RegisterFile`; read data three cycles after r_en).
     records : In(stream.Signature(RECORD_LAYOUT))
         Latched records; taken and sent as RECORD frames while ``stream_enable`` is high.
     stream_enable : In(1)
@@ -232,7 +235,9 @@ class Link(wiring.Component):
                 m.d.comb += [self.addr.eq(bus_addr), self.r_en.eq(1)]
                 m.d.sync += [nb.eq(0), bus_addr.eq(bus_addr + 1)]
                 m.next = "READ_WAIT"
-            with m.State("READ_WAIT"):                   # READ_LATENCY is 2
+            with m.State("READ_WAIT"):                   # READ_LATENCY is 3
+                m.next = "READ_WAIT2"
+            with m.State("READ_WAIT2"):
                 m.next = "READ_DATA"
             with m.State("READ_DATA"):
                 with m.If(nb == 0):

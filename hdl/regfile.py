@@ -16,7 +16,7 @@ from .registers import REGISTERS, Access
 __all__ = ["RegisterFile", "port_name", "READ_LATENCY"]
 
 #: Cycles from ``r_en`` to ``r_data``.
-READ_LATENCY = 2
+READ_LATENCY = 3
 
 
 def port_name(reg):
@@ -32,7 +32,7 @@ class RegisterFile(wiring.Component):
     addr : In(range(regs.size))
         Word address.
     r_en : In(1)
-        Read strobe: ``r_data`` holds the word two cycles later (:data:`READ_LATENCY`). Reading the first word of a wide
+        Read strobe: ``r_data`` holds the word three cycles later (:data:`READ_LATENCY`). Reading the first word of a wide
         ``ro`` register latches its other words in the (single, shared) shadow, which later reads
         of that register return until the first word of another wide register is read.
     r_data : Out(32)
@@ -44,9 +44,11 @@ class RegisterFile(wiring.Component):
     External read (only with ``external``, a tuple of ``ro`` register names)
     ------------------------------------------------------------------------
     ext_r_en, ext_r_sel : Out(1), Out(range(len(external)))
-        A word of ``external[ext_r_sel]`` is read (in the cycle of ``r_en``).
+        A word of ``external[ext_r_sel]`` is read (registered: the cycle after ``r_en``).
     ext_r_data : In(32 * words)
-        That register's whole value, the cycle after ``ext_r_en``.
+        That register's whole value, the cycle after ``ext_r_en``. The shadow takes its other
+        words then, so a later word of it is to be read at least two cycles after the first
+        (the link reads one word in six cycles).
     """
 
     def __init__(self, *, regs=REGISTERS, external=()):
@@ -105,11 +107,12 @@ class RegisterFile(wiring.Component):
         high = Signal(range(n_groups))
         sh_hit = Signal()                       # the word read is the shadow's word sh_k
         sh_k = Signal(range(shadow_words))
-        ext_hit = Signal()                      # the word read is word ext_k of an external one
+        ext_req = Signal()                      # read word ext_k of external[ext_sel]
+        ext_sel = Signal(range(max(len(ext), 1)))
         ext_k = Signal(range(max((reg.words for reg in ext), default=1)))
         ext_first = Signal()                    # ... its first word: latch the others
         with m.If(self.r_en):
-            m.d.sync += [high.eq(self.addr[4:]), sh_hit.eq(0), ext_hit.eq(0), ext_first.eq(0)]
+            m.d.sync += [high.eq(self.addr[4:]), sh_hit.eq(0), ext_req.eq(0), ext_first.eq(0)]
             for g, group in enumerate(groups):
                 with m.Switch(self.addr[:4]):
                     for i in range(16):
@@ -129,21 +132,28 @@ class RegisterFile(wiring.Component):
                     with m.If((self.addr == reg.address + k) & (owner == index)):
                         m.d.sync += [sh_hit.eq(1), sh_k.eq(k - 1)]
             for index, reg in enumerate(ext):
+                owner_index = wide.index(reg)
                 for k in range(reg.words):
-                    with m.If(self.addr == reg.address + k):
-                        m.d.comb += [self.ext_r_en.eq(1), self.ext_r_sel.eq(index)]
-                        m.d.sync += [ext_hit.eq(1), ext_k.eq(k)]
+                    with m.If((self.addr == reg.address + k)
+                              & ((k == 0) | (owner != owner_index))):
+                        m.d.sync += [ext_req.eq(1), ext_sel.eq(index), ext_k.eq(k)]
+        with m.Elif(ext_req):
+            m.d.sync += [ext_req.eq(0), ext_first.eq(0)]
+        # stage 2: internal words (and the shadow's), and the external read
+        r_int = Signal(32)
+        m.d.sync += r_int.eq(Mux(sh_hit, shadow.word_select(sh_k, 32), Array(groups)[high]))
         if ext:
-            # the external register's other words, the cycle after its first word was read
-            # (unless the first word of an internal wide register is read now: the later wins)
-            with m.If(ext_first & ~(self.r_en & Cat(self.addr == reg.address
-                                                    for reg in wide if reg not in ext).any())):
+            ext_hit, ext_k2, ext_first2 = Signal(), Signal.like(ext_k), Signal()
+            m.d.comb += [self.ext_r_en.eq(ext_req), self.ext_r_sel.eq(ext_sel)]
+            m.d.sync += [ext_hit.eq(ext_req), ext_k2.eq(ext_k), ext_first2.eq(ext_req & ext_first)]
+            # stage 3: the external register's word; its other words into the shadow (unless
+            # the first word of an internal wide register is read now: the later read wins)
+            with m.If(ext_first2 & ~(self.r_en & Cat(self.addr == reg.address
+                                                     for reg in wide if reg not in ext).any())):
                 m.d.sync += shadow.eq(self.ext_r_data[32:32 * (1 + shadow_words)])
-            ext_word = self.ext_r_data.word_select(ext_k, 32)
+            m.d.sync += self.r_data.eq(Mux(ext_hit, self.ext_r_data.word_select(ext_k2, 32), r_int))
         else:
-            ext_word = 0
-        m.d.sync += self.r_data.eq(Mux(sh_hit, shadow.word_select(sh_k, 32),
-                                       Mux(ext_hit, ext_word, Array(groups)[high])))
+            m.d.sync += self.r_data.eq(r_int)
 
         with m.If(self.w_en):
             with m.Switch(self.addr):

@@ -174,18 +174,20 @@ class AcquisitionTop(Elaboratable):
         m.d.comb += ResetSignal("sync").eq(~ready)
 
         if self.variant == "instrument":
-            self._instrument(m, platform, f_clk)
+            self._instrument(m, platform, f_clk, clock)
         else:
             self._bringup(m, platform, f_clk)
         return m
 
-    def _instrument(self, m, platform, f_clk):
+    def _instrument(self, m, platform, f_clk, clock):
         """The whole board: :class:`hdl.instrument.Instrument`."""
         from .instrument import Instrument, InstrumentParams, INPUT_PINS, OUTPUT_PINS
         assert (INPUT_PINS, OUTPUT_PINS) == (INPUT_NAMES, OUTPUT_NAMES)
         self.divisor = round(f_clk / self.baud)
+        # the accumulator's operand register is needed at 100 MHz only (ECP5), not at 48 (iCE40)
         m.submodules.instrument = inst = Instrument(params=InstrumentParams(
-            clock_hz=round(f_clk), baud=self.baud, core=self.params, build_hash=self.build_hash))
+            clock_hz=round(f_clk), baud=self.baud, core=self.params, build_hash=self.build_hash,
+            acc_registered_operand=clock.family == "ecp5"))
         for name in PIN_NAMES + INPUT_NAMES:
             m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
         for name in OUTPUT_NAMES:

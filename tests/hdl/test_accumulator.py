@@ -9,9 +9,11 @@ from runner import Bench, cocotb_tests
 pytestmark = pytest.mark.cocotb
 
 
-@pytest.fixture(scope="module")
-def accumulator_bench():
-    return Bench("moving_average_accumulator", MovingAverageAccumulator())
+@pytest.fixture(scope="module", params=[True, False], ids=["registered", "direct"])
+def accumulator_bench(request):
+    """Both forms of the adder's operand (ECP5: registered; iCE40: direct)."""
+    name = "moving_average_accumulator" + ("" if request.param else "_direct")
+    return Bench(name, MovingAverageAccumulator(registered_operand=request.param))
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_accumulator"))
