@@ -154,8 +154,9 @@ class MovingAverageAccumulator(wiring.Component):
     """
 
     def __init__(self, *, registered_operand=True):
-        #: Register the adder's operand (chosen in the read cycle, used in the write cycle): a
-        #: shorter path for fast clocks, 98 more flip-flops. Same results, same cycles.
+        #: For fast clocks: register the adder's operand (chosen in the read cycle, used in the
+        #: write cycle; 98 more flip-flops) and add in three 32-bit lanes with carry select
+        #: (64 more LUTs). Same results, same cycles.
         self.registered_operand = registered_operand
         super().__init__({
             "start": In(1), "n": In(N_WIDTH), "m": In(N_WIDTH),
@@ -292,14 +293,31 @@ class MovingAverageAccumulator(wiring.Component):
             y_r, cin_r, split_r = Signal(W), Signal(), Signal()
             m.d.sync += [y_r.eq(y), cin_r.eq(cin), split_r.eq(split)]
             y, cin, split = y_r, cin_r, split_r
-        lo = Signal(TIMEBASE_WIDTH + 1)
-        hi = Signal(COUNT_WIDTH)
         res = Signal(W)
-        m.d.comb += [
-            lo.eq(x[:TIMEBASE_WIDTH] + y[:TIMEBASE_WIDTH] + cin),
-            hi.eq(x[TIMEBASE_WIDTH:] + y[TIMEBASE_WIDTH:] + Mux(split, cin, lo[-1])),
-            res.eq(Cat(lo[:TIMEBASE_WIDTH], hi)),
-        ]
+        if self.registered_operand:
+            lanes = [(0, 32), (32, 64), (64, W)]
+            l0 = Signal(33)
+            m.d.comb += l0.eq(x[:32] + y[:32] + cin)
+            carry = l0[32]
+            outs = [l0[:32]]
+            for i, (a, b) in enumerate(lanes[1:], 1):
+                plain = Signal(b - a + 1, name=f"lane{i}_0")
+                plus1 = Signal(b - a + 1, name=f"lane{i}_1")
+                m.d.comb += [plain.eq(x[a:b] + y[a:b]), plus1.eq(x[a:b] + y[a:b] + 1)]
+                c_in = Mux(split, cin, carry) if a == TIMEBASE_WIDTH else carry
+                picked = Signal(b - a + 1, name=f"lane{i}")
+                m.d.comb += picked.eq(Mux(c_in, plus1, plain))
+                outs.append(picked[:b - a])
+                carry = picked[-1]
+            m.d.comb += res.eq(Cat(*outs))
+        else:
+            lo = Signal(TIMEBASE_WIDTH + 1)
+            hi = Signal(COUNT_WIDTH)
+            m.d.comb += [
+                lo.eq(x[:TIMEBASE_WIDTH] + y[:TIMEBASE_WIDTH] + cin),
+                hi.eq(x[TIMEBASE_WIDTH:] + y[TIMEBASE_WIDTH:] + Mux(split, cin, lo[-1])),
+                res.eq(Cat(lo[:TIMEBASE_WIDTH], hi)),
+            ]
 
         host = self.r_en
         blocked = host & (self.r_sel == addr)    # the host reads the word about to be written
