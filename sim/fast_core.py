@@ -214,6 +214,30 @@ class FastCore:
             t_end = c[0]
         return out
 
+    def peek_cycle(self, table, rlg, platform, *, until):
+        """The latch cycle of the next mark if it is ``<= until``, else None, without taking it:
+        the same search as :meth:`next_mark` (it looks at the table only, so the RLG and platform
+        inputs need not be final yet beyond the start-up ticks)."""
+        lat = self.lat["bias"]
+        if until <= self._quiet() + lat:
+            return None
+        if not self._started:
+            self._start(table, rlg, platform)
+        t_hi = until - lat + 1
+        if self.index_tick is None and not self._find_index(table, t_hi):
+            return None
+        d = table.params.bias_count
+        base = (self.index_position + self.mark_pos) * d
+        t = self._t
+        while t < t_hi:
+            c = table.first_crossing(t, t_hi, base, self.bias_cpr * d)
+            if c is None:
+                return None
+            t = c.tick + 1
+            if self._bias.passes(c.value // d, c.tick):
+                return c.tick + lat
+        return None
+
     def next_mark(self, table, rlg, platform, *, until, controls=None):
         """The next mark latched in a cycle ``<= until``, or None (then the search resumes from
         there on the next call). Every input of the trajectories must be final for the cycles

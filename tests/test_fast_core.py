@@ -293,3 +293,22 @@ def test_glitches_at_the_mark_and_on_the_rlg():
         refs_moved += r["t_ref1"] != CORE_PARAMS.timebase_init + last_raw
     assert shifted >= 2 and refs_moved >= 2, (shifted, refs_moved)
     assert any(r["rlg_stale"] for r in recs)      # two marks 3 ticks apart, no edge between
+
+
+def test_peek_cycle_agrees_with_next_mark():
+    """peek_cycle finds the cycle next_mark then returns, and takes nothing."""
+    from sim.twin import build_setup
+    setup = build_setup("ideal", seed=1)
+    table, rlg, plat, fc = setup.make_trajectories()
+    for t in range(0, 10_000, 1000):
+        rlg.set_rate(t, 0)
+    table.set_drive(10, 1, 1)
+    until = 3 * 10**9
+    found = []
+    for _ in range(3):
+        c = fc.peek_cycle(table, rlg, plat, until=until)
+        assert c == fc.peek_cycle(table, rlg, plat, until=until)     # nothing taken
+        mark = fc.next_mark(table, rlg, plat, until=until)
+        assert mark is not None and mark.cycle == c
+        found.append(c)
+    assert found == sorted(found) and len(set(found)) == 3
