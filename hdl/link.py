@@ -60,7 +60,8 @@ class Link(wiring.Component):
     tx : Out(stream.Signature(8))
         Bytes to the UART transmitter.
     addr, r_en, r_data, w_en, w_data
-        Register bus (see :class:`hdl.regfile.RegisterFile`; read data three cycles after r_en).
+        Register bus (see :class:`hdl.regfile.RegisterFile`; read data three cycles after r_en),
+        driven from registers.
     records : In(stream.Signature(RECORD_LAYOUT))
         Latched records; taken and sent as RECORD frames while ``stream_enable`` is high.
     stream_enable : In(1)
@@ -140,6 +141,12 @@ class Link(wiring.Component):
         send_busy = Signal()
 
         m.d.comb += [rx_r.addr.eq(rd_idx), tx_w.addr.eq(out_len)]
+        # the register bus leaves through one register stage (its decode then starts from
+        # flip-flops): reads and writes reach the register file one cycle after the executor
+        bus = wiring.Signature({"addr": Out(range(regs.size)), "r_en": Out(1), "w_en": Out(1),
+                                "w_data": Out(32)}).create(path=("bus",))
+        m.d.sync += [self.addr.eq(bus.addr), self.r_en.eq(bus.r_en), self.w_en.eq(bus.w_en),
+                     self.w_data.eq(bus.w_data)]
 
         def emit(value):
             m.d.comb += [tx_w.data.eq(value), tx_w.en.eq(1)]
@@ -196,8 +203,8 @@ class Link(wiring.Component):
                         m.d.sync += err_code.eq(ErrorCode.BAD_LENGTH)
                         m.next = "ERROR"
                     with m.Else():
-                        m.d.comb += [self.addr.eq(stream_addr), self.w_en.eq(1),
-                                     self.w_data.eq(hdr[24])]
+                        m.d.comb += [bus.addr.eq(stream_addr), bus.w_en.eq(1),
+                                     bus.w_data.eq(hdr[24])]
                         m.next = "STREAM_ACK"
                 with m.Else():
                     m.d.sync += err_code.eq(ErrorCode.UNKNOWN_COMMAND)
@@ -212,7 +219,7 @@ class Link(wiring.Component):
                     m.d.sync += [rd_idx.eq(rd_idx), nb.eq(0)]
                     m.next = "WRITE_WORD"
             with m.State("WRITE_WORD"):
-                m.d.comb += [self.addr.eq(bus_addr), self.w_en.eq(1), self.w_data.eq(word)]
+                m.d.comb += [bus.addr.eq(bus_addr), bus.w_en.eq(1), bus.w_data.eq(word)]
                 m.d.sync += [k.eq(k + 1), bus_addr.eq(bus_addr + 1)]
                 with m.If(k + 1 == count):
                     m.next = "ACK_HEADER"
@@ -232,12 +239,14 @@ class Link(wiring.Component):
                     with m.If(ftype == FrameType.WRITE):
                         m.next = "SEND"
             with m.State("READ_ADDR"):
-                m.d.comb += [self.addr.eq(bus_addr), self.r_en.eq(1)]
+                m.d.comb += [bus.addr.eq(bus_addr), bus.r_en.eq(1)]
                 m.d.sync += [nb.eq(0), bus_addr.eq(bus_addr + 1)]
                 m.next = "READ_WAIT"
-            with m.State("READ_WAIT"):                   # READ_LATENCY is 3
+            with m.State("READ_WAIT"):   # the bus register, then READ_LATENCY (3) cycles
                 m.next = "READ_WAIT2"
             with m.State("READ_WAIT2"):
+                m.next = "READ_WAIT3"
+            with m.State("READ_WAIT3"):
                 m.next = "READ_DATA"
             with m.State("READ_DATA"):
                 with m.If(nb == 0):
