@@ -12,6 +12,7 @@ one dwell of whole bias cycles, a 180° turn, a second dwell, and the exact two-
 with the two measured platform angles (:func:`host.solvers.two_position`).
 """
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -19,15 +20,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from .board import open_board, PlatformProfile
-from .errors import NfError, UsageError, FindFailed
+from .errors import NfError, UsageError, FindFailed, LinkLost
 from . import estimators as est
-from .samples import samples_from_records, select_dwell, cycle_length, calibrate_k, platform_angle
-from .solvers import two_position, n_position
+from .samples import (samples_from_records, select_dwell, cycle_length, calibrate_k,
+                      platform_angle, Reason)
+from .solvers import two_position, n_position, horizontal_earth_rate, MAX_LATITUDE
 
 __all__ = ["Instrument", "find", "campaign", "sweep", "record", "replay", "status", "allan", "load",
            "Session", "open_session"]
 
 _TWO_PI = 2 * math.pi
+ARCSEC = math.pi / 180 / 3600
+#: Fewest good samples a position's rate is computed from.
+MIN_SAMPLES = 4
 
 
 @dataclass(frozen=True)
@@ -74,6 +79,7 @@ class Session:
         self.writer = writer
         self.progress = progress
         self.parts = []
+        self.phase = "start-up"
 
     @property
     def clock_hz(self):
@@ -100,6 +106,16 @@ class Session:
             self.take()
             self.writer.event(kind, **fields)
 
+    def iter_records(self):
+        """Arrays of records as they arrive, each saved (data file) and kept before it is
+        yielded; LinkTimeout after 30 s of board time without one."""
+        for recs in self.board.iter_records(max_idle=30.0):
+            if len(recs):
+                if self.writer is not None:
+                    self.writer.write_records(recs)
+                self.parts.append(recs)
+                yield recs
+
     def wait_records(self, count):
         """Receive until ``count`` more records have arrived; returns them."""
         got = []
@@ -123,6 +139,7 @@ class Session:
         half = self.inst.plat_cpr // 2
         target = here + ((target - here + half) % self.inst.plat_cpr - half)
         self.event("platform_move", target=target, start=here)
+        self.phase = f"the platform move to {math.degrees(angle % _TWO_PI):.3f}°"
         pos = b.move_platform(target, timeout=4 * self.inst.move_time + 20)
         self.take()
         return pos
@@ -143,10 +160,13 @@ def open_session(*, device=None, sim=False, preset=None, seed=None, settings=Non
                  "true_latitude": the_preset.site.latitude}
         if latitude is None:
             latitude = the_preset.site.latitude
+        latitude = _check_latitude(latitude)
     else:
         the_preset = load_preset(preset or "paper", overrides)
         if latitude is None:
-            raise UsageError("a real board needs --latitude (the site's latitude)")
+            raise UsageError("a real board needs --latitude (the site's latitude)",
+                             hint="give it in degrees, e.g. --latitude 28.2 (north positive)")
+        latitude = _check_latitude(latitude)
         board = open_board(device)
     writer = None
     if out is not None:
@@ -158,6 +178,64 @@ def open_session(*, device=None, sim=False, preset=None, seed=None, settings=Non
     return Session(board, inst, latitude=latitude, truth=truth, writer=writer, progress=progress)
 
 
+def _check_latitude(latitude):
+    """UsageError unless ``latitude`` (rad) is a finite number within ±85°."""
+    if latitude is None or not math.isfinite(latitude) or abs(latitude) > MAX_LATITUDE:
+        deg = "?" if latitude is None or not math.isfinite(latitude) else f"{math.degrees(latitude):.3f}"
+        raise UsageError(f"latitude {deg}° is outside ±{math.degrees(MAX_LATITUDE):g}°: the "
+                         "horizontal Earth rate (cos latitude) is too small there to find north",
+                         hint="give the site's latitude with --latitude DEG")
+    return float(latitude)
+
+
+def _fill_gaps(records, *, period):
+    """Records lost on the way (a sequence gap: a frame dropped by its CRC, a FIFO loss) replaced
+    by placeholders, so that the samples stay aligned with the table's revolutions and a dwell
+    still spans whole bias cycles. Returns ``(records, bad)``: ``bad`` marks, per sample, the two
+    samples around each placeholder (left out as ``seq_gap``). The placeholder's table direction
+    is the one a cycle (``period`` samples) earlier or later."""
+    r = np.asarray(records)
+    if len(r) < 2:
+        return r, np.zeros(max(len(r) - 1, 0), dtype=bool)
+    steps = np.diff(r["seq"].astype(np.int64)) % (1 << 32)
+    if np.all(steps == 1) or np.any(steps == 0) or np.any(steps > 4 * period):
+        return r, np.zeros(len(r) - 1, dtype=bool)     # no gap, or nothing to align to
+    pos = np.concatenate([[0], np.cumsum(steps)])
+    out = np.zeros(int(pos[-1]) + 1, dtype=r.dtype)
+    out[pos] = r
+    real = np.zeros(len(out), dtype=bool)
+    real[pos] = True
+    out["seq"] = (int(r["seq"][0]) + np.arange(len(out))) & 0xFFFF_FFFF
+    bad = np.zeros(len(out) - 1, dtype=bool)
+    for j in np.nonzero(~real)[0].tolist():
+        a = int(pos[np.searchsorted(pos, j) - 1])
+        b = int(pos[np.searchsorted(pos, j)])
+        ta, tb = int(out["t_mark"][a]), int(out["t_mark"][b])
+        span = (tb - ta) % (1 << 64)
+        for name in ("rlg_mark", "rlg_ref", "plat_pos", "dir"):
+            out[name][j] = out[name][a]
+        out["t_mark"][j] = (ta + span * (j - a) // (b - a)) % (1 << 64)
+        out["plat_moving"][j] = out["plat_moving"][a] | out["plat_moving"][b]
+        if j - period >= 0:
+            out["bias_delta"][j] = out["bias_delta"][j - period]
+        elif j + period < len(out) and real[j + period]:
+            out["bias_delta"][j] = out["bias_delta"][j + period]
+        bad[j - 1] = True
+        if j < len(bad):
+            bad[j] = True
+    return out, bad
+
+
+def _samples(records, inst):
+    """:class:`host.samples.Samples` of records, lost records filled in (:func:`_fill_gaps`)."""
+    recs, bad = _fill_gaps(records, period=cycle_length(inst.turns))
+    smp = samples_from_records(recs, bias_cpr=inst.bias_cpr)
+    if np.any(bad):
+        reasons = smp.reasons | np.where(bad, np.uint16(Reason.SEQ_GAP), np.uint16(0))
+        smp = dataclasses.replace(smp, reasons=reasons.astype(np.uint16))
+    return smp
+
+
 def _still_start(samples):
     """Index of the first sample after which the platform is still (both ends not moving)."""
     moving = (samples.records["plat_moving"][:-1] | samples.records["plat_moving"][1:]) != 0
@@ -165,15 +243,75 @@ def _still_start(samples):
     return int(bad[-1]) + 1 if len(bad) else 0
 
 
-def _estimate(records, inst, *, estimator, m, clock_hz, k=None, cycles=None):
-    samples = samples_from_records(records, bias_cpr=inst.bias_cpr)
-    samples = select_dwell(samples, turns=inst.turns, start=_still_start(samples), cycles=cycles)
+def _interpolation_var(samples):
+    """Variance of an interpolated mark angle, counts^2: the three timestamps of
+    ``4*(t_mark - t_ref1)/(t_ref1 - t_ref0)`` each rounded to a whole tick (1/12 tick^2), i.e.
+    ``(4/P)^2 * (1 + (1 + x)^2 + x^2) / 12`` with P the reference period and x the mark's lag
+    behind the last reference edge in periods, averaged over the dwell's marks."""
+    r = samples.records
+    p = (r["t_ref1"].astype(np.uint64) - r["t_ref0"].astype(np.uint64)).astype(np.float64)
+    lag = (r["t_mark"].astype(np.uint64) - r["t_ref1"].astype(np.uint64)).astype(np.int64)
+    ok = p > 0
+    if not np.any(ok):
+        return est.QUANTIZATION_VAR
+    x = lag[ok] / p[ok]
+    return float(np.mean((4.0 / p[ok]) ** 2 * (1 + (1 + x) ** 2 + x ** 2) / 12.0))
+
+
+def _uses_interpolation(estimator, samples):
+    """The interpolated and optimal estimators run on the interpolated mark angles when most
+    of the dwell's valid samples have them (else the optimal one falls back to whole counts)."""
+    if estimator == "interpolated":
+        return True
+    if estimator != "optimal":
+        return False
+    valid = int(np.count_nonzero(samples.valid))
+    return valid > 0 and np.count_nonzero(samples.interp_ok) >= 0.9 * valid
+
+
+def _noise(inst, clock_hz, samples, *, interpolated):
+    """The noise model of the estimators: the gyro's ARW from the preset (None: estimated from
+    the dwell), and a white mark error of whole-count rounding (1/12 count^2) or of the
+    interpolation's timestamps (:func:`_interpolation_var`)."""
+    if inst.arw <= 0:
+        return None
+    white = _interpolation_var(samples) if interpolated else est.QUANTIZATION_VAR
+    return est.NoiseModel.from_arw(inst.arw, q=inst.q, clock_hz=clock_hz, white_var=white)
+
+
+def _apply(samples, inst, *, estimator, m, clock_hz, k):
+    """One estimator on prepared samples (K given, or self-calibrated from them)."""
+    interp = _uses_interpolation(estimator, samples)
     if k is None:
-        k = calibrate_k(samples).k
-    fn = est.ESTIMATORS[estimator]
+        k = calibrate_k(samples, interpolated=interp).k
     kw = {"m": m} if estimator == "moving" else {}
-    noise = est.NoiseModel.from_arw(inst.arw, q=inst.q, clock_hz=clock_hz) if inst.arw > 0 else None
-    return fn(samples, k=k, q=inst.q, clock_hz=clock_hz, noise=noise, **kw), samples
+    if estimator == "optimal":
+        kw["interpolated"] = interp
+    noise = _noise(inst, clock_hz, samples, interpolated=interp)
+    return est.ESTIMATORS[estimator](samples, k=k, q=inst.q, clock_hz=clock_hz, noise=noise, **kw)
+
+
+def _estimate(records, inst, *, estimator, m, clock_hz, k=None, cycles=None, label="dwell"):
+    """The rate of one dwell's records (whole bias cycles from the first still sample); returns
+    ``(RateEstimate, Samples)``. FindFailed when the dwell cannot give one."""
+    samples = None
+    try:
+        samples = _samples(records, inst)
+        samples = select_dwell(samples, turns=inst.turns, start=_still_start(samples),
+                               cycles=cycles)
+        e = _apply(samples, inst, estimator=estimator, m=m, clock_hz=clock_hz, k=k)
+    except ValueError as exc:
+        why = ""
+        if samples is not None:
+            left = samples.left_out()
+            why = (f" ({int(np.count_nonzero(samples.valid))} of {len(samples)} samples good; "
+                   "left out: " + (", ".join(f"{k} {v}" for k, v in left.items()) or "none") + ")")
+        raise FindFailed(f"{label}: too few good samples for a rate{why}: {exc}") from exc
+    if e.used < MIN_SAMPLES:
+        reasons = ", ".join(f"{k} {v}" for k, v in e.left_out_reasons.items()) or "none"
+        raise FindFailed(f"{label}: too few good samples: {e.used} used, {e.left_out} left out "
+                         f"({reasons}); at least {MIN_SAMPLES} are needed")
+    return e, samples
 
 
 def _cycles(n_samples, inst):
@@ -182,61 +320,147 @@ def _cycles(n_samples, inst):
     return max(1, round(n_samples / (2 * inst.turns)))
 
 
-def _dwell(session, n_samples, label):
-    """Records of one still dwell of at least ``n_samples`` samples, rounded up to whole bias
-    cycles, after the platform has settled."""
+def _dwell(session, n_samples, label, *, live=None):
+    """Records of one still dwell of ``n_samples`` samples rounded to whole bias cycles, after the
+    platform has settled; returns ``(records, cycles)``.
+
+    ``live(samples, still)`` is called with the dwell's samples so far and how many of them are
+    still (from the first still sample) whenever a record arrives; if it returns True at a
+    whole bias cycle, the dwell ends there (fewer cycles)."""
     period = cycle_length(session.inst.turns)
     cycles = _cycles(n_samples, session.inst)
     session.event("dwell_start", label=label, cycles=cycles)
-    recs = session.wait_records(cycles * period + 1)
-    while True:
-        smp = samples_from_records(recs, bias_cpr=session.inst.bias_cpr)
-        if len(smp) - _still_start(smp) >= cycles * period:
+    session.phase = f"dwell {label}"
+    buf, have, used, seen = None, 0, None, 0
+    for recs in session.iter_records():
+        if buf is None or have + len(recs) > len(buf):      # grow (concatenating structured
+            grown = np.zeros(2 * (have + len(recs)) + 4 * period, dtype=recs.dtype)  # arrays
+            if buf is not None:                                # is slow)
+                grown[:have] = buf[:have]
+            buf = grown
+        buf[have:have + len(recs)] = recs
+        have += len(recs)
+        allr = buf[:have]
+        smp = _samples(allr, session.inst)
+        a = _still_start(smp)
+        still = len(smp) - a
+        for c in range(seen // period + 1, min(still, cycles * period) // period + 1):
+            # every whole cycle reached by this batch, in order
+            if c < cycles and live is not None and live(smp[a:a + c * period], c * period, True):
+                used = c
+                break
+        if used is not None:
             break
-        recs = np.concatenate([recs, session.wait_records(1)])
-    session.event("dwell_end", label=label, records=len(recs))
-    return recs, cycles
+        if still >= cycles * period:
+            used = cycles
+            break
+        if live is not None and still > 0 and still % period:
+            live(smp[a:], still, False)
+        seen = still
+    session.event("dwell_end", label=label, records=have, cycles=used)
+    return allr.copy(), used
 
 
 def _coarse(session, *, estimator, progress):
     angles = [0.0, math.pi / 2, math.pi, 3 * math.pi / 2]
     w, p, s = [], [], []
     for i, a in enumerate(angles):
-        if progress:
-            progress.step(i, len(angles) + 2, "coarse find")
+        _step(progress, i, len(angles), "coarse find")
         session.move_to(a)
         recs, _ = _dwell(session, 2 * session.inst.turns, f"coarse{i}")
         e, smp = _estimate(recs, session.inst, estimator=estimator, m=None,
-                           clock_hz=session.clock_hz, cycles=1)
+                           clock_hz=session.clock_hz, cycles=1, label=f"coarse position {i + 1}")
         w.append(e.rate)
         s.append(e.sigma)
         p.append(platform_angle(smp, plat_cpr=session.inst.plat_cpr))
+    _step(progress, len(angles), len(angles), "coarse find")
     sol = n_position(np.array(w), np.array(p), sigma_w=np.array(s), latitude=session.latitude)
     return sol
 
 
+def _step(progress, done, total, label):
+    if progress is not None:
+        progress.step(done, total, label)
+
+
+class _LiveSigma:
+    """Live 1σ of the azimuth during the fine find (eq. 6 with the estimator's σ under the noise
+    model): while dwell 1 runs, ``sqrt(2)*s1/(2*Omega_h)`` (an equal second dwell assumed);
+    while dwell 2 runs, ``hypot(s1, s2)/(2*Omega_h)`` with s1 the first dwell's final σ. K is
+    the first dwell's (nominal ACC_K before). Keeps the trace ``(board time s, σ rad, position)``
+    and says when the target is reached."""
+
+    def __init__(self, session, *, estimator, m, target, progress, total):
+        self.s = session
+        self.estimator, self.m, self.target = estimator, m, target
+        self.progress, self.total = progress, total
+        self.omega_h = horizontal_earth_rate(session.latitude)
+        self.position = 1
+        self.sigma1 = None
+        self.k = session.inst.rlg_cpr
+        self.trace = []
+        self.at_cycles = []
+
+    def first_done(self, e):
+        self.sigma1, self.k, self.position = e.sigma, e.k, 2
+
+    def sigma(self, samples):
+        try:
+            e = _apply(samples, self.s.inst, estimator=self.estimator, m=self.m,
+                       clock_hz=self.s.clock_hz, k=self.k)
+        except (ValueError, np.linalg.LinAlgError):
+            return None
+        if e.sigma is None or e.used < 2:
+            return None
+        other = e.sigma if self.sigma1 is None else self.sigma1
+        return math.hypot(e.sigma, other) / (2 * self.omega_h)
+
+    def __call__(self, samples, still, whole):
+        sig = self.sigma(samples)
+        if sig is not None:
+            t = int(samples.records["t_mark"][-1]) / self.s.clock_hz
+            self.trace.append((t, sig, self.position))
+            if whole:
+                self.at_cycles.append(sig)
+        label = f"fine find {self.position}/2" + (
+            f" σ {sig / ARCSEC:.1f}″" if sig is not None else "")
+        if self.target is not None:
+            label += f" (target {self.target / ARCSEC:.1f}″)"
+        _step(self.progress, still, self.total, label)
+        return bool(whole and self.target is not None and sig is not None and sig <= self.target)
+
+
 def fine_find(session, *, az0, estimator="moving", samples=None, moving_points=None,
-              p1=None, progress=None):
-    """The east-west two-position fine find around the coarse azimuth ``az0``."""
+              p1=None, progress=None, target_sigma=None):
+    """The east-west two-position fine find around the coarse azimuth ``az0``.
+
+    ``samples`` per position (rounded to whole bias cycles; default the preset's);
+    ``target_sigma`` (rad): end a dwell early, at a whole bias cycle, once the live 1σ of the
+    azimuth (:class:`_LiveSigma`) is at or below it. Sets ``session.last_dwells`` (the records of
+    the two dwells), ``session.last_cycles`` and ``session.live`` (the live σ)."""
     inst = session.inst
     n = samples or inst.samples
     if p1 is None:
         p1 = (math.pi / 2 - az0) % _TWO_PI          # sensitive axis to east
-    rates, angles, ests, dwells = [], [], [], []
+    period = cycle_length(inst.turns)
+    live = _LiveSigma(session, estimator=estimator, m=moving_points, target=target_sigma,
+                      progress=progress, total=_cycles(n, inst) * period)
+    angles, ests, dwells, cycles = [], [], [], []
     for i, p in enumerate((p1, p1 + math.pi)):
-        if progress:
-            progress.step(4 + i, 6, "fine find")
+        _step(progress, 0, live.total, f"fine find {i + 1}/2: platform move")
         session.move_to(p)
-        recs, _ = _dwell(session, n, f"fine{i + 1}")
+        recs, c = _dwell(session, n, f"fine{i + 1}", live=live)
         e, smp = _estimate(recs, inst, estimator=estimator, m=moving_points,
-                           clock_hz=session.clock_hz, cycles=_cycles(n, inst))
+                           clock_hz=session.clock_hz, cycles=c, label=f"fine position {i + 1}")
         ests.append(e)
         dwells.append(recs)
+        cycles.append(c)
         angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
+        if i == 0:
+            live.first_done(e)
     session.last_dwells = dwells
-    if min(e.used for e in ests) < 4:
-        raise FindFailed(f"too few good samples ({[e.used for e in ests]}) for a find",
-                         hint="check the records' flags (decoder errors, platform moving)")
+    session.last_cycles = cycles
+    session.live = live
     sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
                        latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
                        az0_hint=az0)
@@ -244,18 +468,24 @@ def fine_find(session, *, az0, estimator="moving", samples=None, moving_points=N
 
 
 def compare_estimators(session, dwells, angles, *, az0, moving_points=None, cycles=None):
-    """The azimuth of every estimator on the same two dwells: ``{name: azimuth}``."""
+    """The azimuth of every estimator on the same two dwells: ``{name: azimuth}``. ``cycles``:
+    bias cycles per dwell (one number, one per dwell, or None: those of the last fine find)."""
+    if cycles is None:
+        cycles = getattr(session, "last_cycles", None)
+    per = list(cycles) if isinstance(cycles, (list, tuple)) else [cycles] * len(dwells)
     out = {}
     for name in est.ESTIMATORS:
         pair = [_estimate(r, session.inst, estimator=name, m=moving_points,
-                          clock_hz=session.clock_hz, cycles=cycles)[0] for r in dwells]
+                          clock_hz=session.clock_hz, cycles=c)[0] for r, c in zip(dwells, per)]
         sol = two_position(pair[0].rate, pair[1].rate, p1=angles[0], p2=angles[1],
                            latitude=session.latitude, az0_hint=az0)
         out[name] = sol.azimuth
     return out
 
 
-def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None):
+def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycles=None,
+            live=None):
+    clock = session.clock_hz if session.board is not None else None
     res = {
         "azimuth": sol.azimuth,
         "azimuth_sigma": sol.sigma_azimuth,
@@ -264,10 +494,20 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None):
         "estimator": ests[0].method,
         "samples_used": [e.used for e in ests],
         "samples_left_out": [e.left_out for e in ests],
+        "left_out_reasons": [", ".join(f"{k} {v}" for k, v in e.left_out_reasons.items())
+                             or "none" for e in ests],
         "rates": [e.rate for e in ests],
         "gyro_bias": sol.bias,
         "latitude": session.latitude,
     }
+    if cycles is not None:
+        res["cycles_per_position"] = list(cycles)
+    if clock:
+        res["position_duration"] = [e.duration / clock for e in ests]
+    if live is not None and live.at_cycles:
+        res["live_sigma"] = list(live.at_cycles)
+        if live.target is not None:
+            res["target_sigma"] = live.target
     if coarse is not None:
         res["coarse_azimuth"] = coarse.azimuth
     if board_seconds is not None:
@@ -279,7 +519,8 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None):
     return res
 
 
-def _run_find(session, *, estimator, samples, moving_points, east_angle, progress, coarse=True):
+def _run_find(session, *, estimator, samples, moving_points, east_angle, progress, coarse=True,
+              target_sigma=None):
     b = session.board
     inst = session.inst
     t0 = b.board_time()
@@ -300,8 +541,56 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
         p1 = east_angle
         az0 = (math.pi / 2 - east_angle) % _TWO_PI
     sol, ests, angles = fine_find(session, az0=az0, estimator=estimator, samples=samples,
-                                  moving_points=moving_points, p1=p1, progress=progress)
-    return _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0)
+                                  moving_points=moving_points, p1=p1, progress=progress,
+                                  target_sigma=target_sigma)
+    return _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
+                   cycles=session.last_cycles, live=session.live)
+
+
+def _samples_of(samples, dwell):
+    if dwell is not None:
+        return max(2, round(dwell / 2.0))
+    return samples
+
+
+def _finish(session, exc):
+    """Clean up after a procedure: on an error or Ctrl-C stop the platform and the bias table;
+    save every record received; close the data file (``end`` with the reason); close the
+    board."""
+    if isinstance(exc, LinkLost) and not getattr(exc, "_nf_context", False):
+        n = sum(len(p) for p in session.parts) + session.board.link.pending_records
+        where = f"; they are saved in {session.writer.path}" if session.writer is not None else ""
+        exc.args = (f"link to the board lost during {session.phase}: {exc}. "
+                    f"{n} records had arrived{where}",)
+        exc._nf_context = True
+    try:
+        if exc is not None:
+            _safe_stop(session)
+        try:
+            session.take()
+        except Exception:
+            pass
+    finally:
+        try:
+            if session.writer is not None:
+                if exc is None:
+                    session.writer.close()
+                elif isinstance(exc, KeyboardInterrupt):
+                    session.writer.close(reason="interrupted")
+                else:
+                    session.writer.close(reason="error",
+                                         summary={"error": f"{type(exc).__name__}: {exc}"})
+        finally:
+            session.board.close()
+
+
+def _link_summary(session):
+    """The link's counters and the records missing from the sequence (lost on the way)."""
+    c = session.board.link.counters
+    seq = session.records()["seq"].astype(np.int64)
+    steps = np.diff(seq) % (1 << 32)
+    return {k: c[k] for k in ("records", "frames_ok", "crc_errors", "framing_errors", "timeouts",
+                              "retries")} | {"records_missing": int(np.sum(steps[steps > 0] - 1))}
 
 
 def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
@@ -312,27 +601,28 @@ def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latit
         raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude, out=out, command="find", progress=progress)
+    exc = None
     try:
-        if dwell is not None:
-            samples = max(2, round(dwell / 2.0))
-        res = _run_find(s, estimator=estimator, samples=samples, moving_points=moving_points,
-                        east_angle=east_angle, progress=progress)
+        res = _run_find(s, estimator=estimator, samples=_samples_of(samples, dwell),
+                        moving_points=moving_points, east_angle=east_angle, progress=progress,
+                        target_sigma=target_sigma)
         s.board.bias_stop()
-        return res
-    except KeyboardInterrupt:
-        _safe_stop(s)
+        res["link"] = _link_summary(s)
+    except BaseException as e:
+        exc = e
         raise
     finally:
-        s.take()
-        if s.writer is not None:
-            s.writer.close()
-        s.board.close()
+        _finish(s, exc)
+    if plot is not None:
+        from .plots import plot_live_sigma
+        plot_live_sigma(plot, s.live.trace, target=target_sigma, result=res)
+    return res
 
 
 def _safe_stop(session):
+    """Stop the platform and the bias table; errors (a lost link) are ignored."""
+    from hdl.registers import Command
     try:
-        session.board.command_stop_all() if hasattr(session.board, "command_stop_all") else None
-        from hdl.registers import Command
         session.board.command(Command.PLAT_STOP | Command.BIAS_STOP)
     except Exception:
         pass
@@ -344,12 +634,14 @@ def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, setting
     """``runs`` finds in a row on one board; each run's azimuth and the scatter (paper Fig. 3)."""
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude, out=out, command="campaign", progress=progress)
+    exc = None
     try:
         results = []
         for i in range(runs):
-            results.append(_run_find(s, estimator=estimator, samples=samples,
+            results.append(_run_find(s, estimator=estimator, samples=_samples_of(samples, dwell),
                                      moving_points=moving_points, east_angle=east_angle,
-                                     progress=progress))
+                                     progress=progress, target_sigma=target_sigma))
+        s.board.bias_stop()
         az = np.array([r["azimuth"] for r in results])
         mean = math.atan2(np.sin(az).mean(), np.cos(az).mean()) % _TWO_PI
         dev = (az - mean + math.pi) % _TWO_PI - math.pi
@@ -357,17 +649,21 @@ def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, setting
                    "azimuth_sigma": float(np.std(dev, ddof=1)) if runs > 1 else None}
         if s.truth:
             out_res["true_azimuth"] = s.truth["true_azimuth"]
-        return out_res
+        out_res["link"] = _link_summary(s)
+    except BaseException as e:
+        exc = e
+        raise
     finally:
-        s.take()
-        if s.writer is not None:
-            s.writer.close()
-        s.board.close()
+        _finish(s, exc)
+    if plot is not None:
+        from .plots import plot_campaign
+        plot_campaign(plot, out_res)
+    return out_res
 
 
 def status(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
            registers=False, plot=None, progress=None):
-    """The board's identification and live state."""
+    """The board's identification and live state (``plot`` is not used: nothing to draw)."""
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude if latitude is not None else 0.0, command="status")
     try:
@@ -383,11 +679,13 @@ def status(*, device=None, sim=False, preset=None, seed=None, settings=None, lat
 
 def record(*, duration, angle=None, out, device=None, sim=False, preset=None, seed=None,
            settings=None, latitude=None, plot=None, progress=None):
-    """Raw records for ``duration`` s (bias running, platform at ``angle`` if given) to ``out``."""
+    """Raw records for ``duration`` s (bias running, platform at ``angle`` if given) to ``out``;
+    ``plot``: the input rate of each sample against time."""
     if out is None:
         raise UsageError("record needs --out FILE")
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude if latitude is not None else 0.0, out=out, command="record")
+    exc = None
     try:
         b = s.board
         b.configure(bias_turns=s.inst.turns, bias_cpr=s.inst.bias_cpr, mark_pos=0)
@@ -397,21 +695,42 @@ def record(*, duration, angle=None, out, device=None, sim=False, preset=None, se
         if angle is not None:
             s.move_to(angle)
         n = max(1, math.ceil(duration / (_TWO_PI / (math.pi))))       # 2-s revolutions
-        recs = s.wait_records(n)
+        done = 0
+        for recs in s.iter_records():
+            done += len(recs)
+            _step(progress, min(done, n), n, "recording")
+            if done >= n:
+                break
         b.bias_stop()
-        return {"records": int(sum(len(p) for p in s.parts)), "file": os.fspath(out),
-                "duration": float(duration)}
+        res = {"records": int(sum(len(p) for p in s.parts)), "file": os.fspath(out),
+               "duration": float(duration)}
+    except BaseException as e:
+        exc = e
+        raise
     finally:
-        s.take()
-        if s.writer is not None:
-            s.writer.close()
-        s.board.close()
+        _finish(s, exc)
+    if plot is not None:
+        from .plots import plot_record
+        plot_record(plot, _input_rate(s.records(), s.inst, s.clock_hz))
+    return res
+
+
+def _input_rate(records, inst, clock_hz):
+    """``(t s, rate rad/s)`` of each valid full-revolution sample (K self-calibrated)."""
+    smp = _samples(records, inst)
+    k = calibrate_k(smp).k
+    use = (smp.reasons == 0) & (smp.s != 0)
+    a = (smp.d_rlg - smp.s * k)[use] * inst.q
+    d = smp.duration[use] / clock_hz
+    t = (smp.t_start[use] - smp.t_start[0]).astype(np.float64) / clock_hz
+    return t, a / d
 
 
 def replay(*, file, recover=False, estimator="moving", samples=None, moving_points=None,
            dwell=None, target_sigma=None, east_angle=None, latitude=None, settings=None,
            plot=None, progress=None):
-    """Re-process a data file's fine-find dwells with any estimator."""
+    """Re-process a data file's fine-find dwells with any estimator (``plot``: the σ of the
+    azimuth against time over the dwells, as the live σ of a find)."""
     from .datafile import read_datafile
     from sim.preset import Preset
     data = read_datafile(file, recover=recover)
@@ -425,23 +744,49 @@ def replay(*, file, recover=False, estimator="moving", samples=None, moving_poin
         lat = header["latitude"]["rad"]
     if lat is None:
         raise UsageError("the file has no latitude; give --latitude")
+    lat = _check_latitude(lat)
     clock = _clock_of(header, preset)
     dwells = _dwells_from_events(records, events)
     fine = [d for d in dwells if d[0].startswith("fine")]
     if len(fine) < 2:
         raise FindFailed(f"{file}: holds {len(fine)} complete fine dwells, a find needs 2")
     fine = fine[-2:]
-    ests, angles = [], []
-    for label, recs in fine:
-        e, smp = _estimate(recs, inst, estimator=estimator, m=moving_points, clock_hz=clock)
+    ests, angles, smps = [], [], []
+    for i, (label, recs, cyc) in enumerate(fine):
+        e, smp = _estimate(recs, inst, estimator=estimator, m=moving_points, clock_hz=clock,
+                           cycles=cyc, label=f"fine position {i + 1}")
         ests.append(e)
+        smps.append(smp)
         angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
     az_hint = (math.pi / 2 - angles[0]) % _TWO_PI
     sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1], latitude=lat,
                        sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma, az0_hint=az_hint)
     session = Session(None, inst, latitude=lat,
                       truth=(header.get("metadata") or {}).get("truth"))
-    return _result(sol, ests, angles, session)
+    res = _result(sol, ests, angles, session, cycles=[c for _, _, c in fine])
+    res["position_duration"] = [e.duration / clock for e in ests]
+    if plot is not None:
+        from .plots import plot_live_sigma
+        plot_live_sigma(plot, _replay_trace(smps, ests, inst, estimator, moving_points, clock, lat),
+                        result=res)
+    return res
+
+
+def _replay_trace(smps, ests, inst, estimator, m, clock, lat):
+    """The σ of the azimuth after each sample of the two dwells, as :class:`_LiveSigma` had it."""
+    omega_h = horizontal_earth_rate(lat)
+    trace = []
+    for pos, smp in enumerate(smps):
+        for n in range(2, len(smp) + 1):
+            try:
+                e = _apply(smp[:n], inst, estimator=estimator, m=m, clock_hz=clock,
+                           k=ests[0].k if pos else ests[0].k)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            other = e.sigma if pos == 0 else ests[0].sigma
+            t = int(smp.records["t_mark"][n]) / clock
+            trace.append((t, math.hypot(e.sigma, other) / (2 * omega_h), pos + 1))
+    return trace
 
 
 def _clock_of(header, preset):
@@ -451,17 +796,19 @@ def _clock_of(header, preset):
 
 
 def _dwells_from_events(records, events):
-    """``[(label, records)]`` of each dwell bracketed by dwell_start/dwell_end events (events carry
-    the count of records written before them as ``records_before``)."""
+    """``[(label, records, cycles)]`` of each dwell bracketed by dwell_start/dwell_end events
+    (events carry the count of records written before them as ``records_before``; dwell_end the
+    bias cycles used, when the dwell ended early)."""
     out, start = [], {}
     for ev in events:
         kind = ev.get("type")
         at = ev.get("records_before")
         if kind == "dwell_start":
-            start[ev.get("label")] = at
+            start[ev.get("label")] = (at, ev.get("cycles"))
         elif kind == "dwell_end" and ev.get("label") in start and at is not None:
-            a = start.pop(ev["label"])
-            out.append((ev["label"], records[a:at]))
+            a, cyc = start.pop(ev["label"])
+            cyc = ev.get("cycles", cyc)
+            out.append((ev["label"], records[a:at], cyc))
     return out
 
 
@@ -474,21 +821,23 @@ def allan(*, file=None, recover=False, duration=None, angle=None, out=None, devi
     if file is None:
         path = out or "allan-record.nfr"
         record(duration=duration, angle=angle, out=path, device=device, sim=sim, preset=preset,
-               seed=seed, settings=settings, latitude=latitude)
+               seed=seed, settings=settings, latitude=latitude, progress=progress)
         file = path
     data = read_datafile(file, recover=recover)
     preset = Preset.from_dict(data.header["preset"])
     inst = Instrument.from_preset(preset)
     clock = _clock_of(data.header, preset)
-    smp = samples_from_records(data.records, bias_cpr=inst.bias_cpr)
-    k = calibrate_k(smp).k
-    use = (smp.reasons == 0) & (smp.s != 0)
-    a = (smp.d_rlg - smp.s * k)[use] * inst.q
-    d = smp.duration[use] / clock
-    rate = a / d
-    taus, adev, err, ns = allantools.oadev(rate, rate=1.0 / float(np.mean(d)), data_type="freq",
-                                           taus="octave")
-    return {"tau": taus.tolist(), "adev": adev.tolist(), "samples": int(use.sum())}
+    t, rate = _input_rate(data.records, inst, clock)
+    dt = float(np.mean(np.diff(t))) if len(t) > 1 else 2.0
+    if len(rate) < 3:
+        raise FindFailed(f"{file}: {len(rate)} good samples are too few for an Allan deviation")
+    taus, adev, err, ns = allantools.oadev(rate, rate=1.0 / dt, data_type="freq", taus="octave")
+    res = {"tau": taus.tolist(), "adev": adev.tolist(), "adev_error": err.tolist(),
+           "samples": int(len(rate))}
+    if plot is not None:
+        from .plots import plot_allan
+        plot_allan(plot, res)
+    return res
 
 
 def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, settings=None,
@@ -498,26 +847,36 @@ def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, 
     ``step_angle`` each time; the measured heading at position 1 against the step number."""
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude, out=out, command="sweep", progress=progress)
+    n = _samples_of(samples, dwell)
+    exc = None
     try:
-        b = s.board
-        first = _run_find(s, estimator=estimator, samples=samples, moving_points=moving_points,
-                          east_angle=east_angle, progress=progress)
+        first = _run_find(s, estimator=estimator, samples=n, moving_points=moving_points,
+                          east_angle=east_angle, progress=progress, target_sigma=target_sigma)
         p_east = first["headings"][0]["platform_angle"]
-        xs, ys = [], []
+        xs, ys, sig = [], [], []
         for i in range(count):
+            _step(progress, i, count, "sweep")
             sol, ests, angles = fine_find(s, az0=first["azimuth"], estimator=estimator,
-                                          samples=samples, moving_points=moving_points,
-                                          p1=p_east + i * step_angle)
+                                          samples=n, moving_points=moving_points,
+                                          p1=p_east + i * step_angle, target_sigma=target_sigma)
             xs.append(i)
             ys.append(((sol.headings[0] - math.pi / 2 + math.pi) % _TWO_PI) - math.pi)
-        slope, intercept = np.polyfit(np.array(xs, float), np.array(ys), 1)
-        return {"steps": xs, "heading_offset_angle": ys, "slope_angle": float(slope),
-                "intercept_angle": float(intercept)}
+            sig.append(sol.sigma_azimuth)
+        s.board.bias_stop()
+        x = np.array(xs, float)
+        slope, intercept = np.polyfit(x, np.array(ys), 1) if count > 1 else (math.nan, ys[0])
+        res = {"steps": xs, "heading_offset_angle": ys, "heading_sigma": sig,
+               "step_angle": step_angle, "slope_angle": float(slope),
+               "intercept_angle": float(intercept)}
+    except BaseException as e:
+        exc = e
+        raise
     finally:
-        s.take()
-        if s.writer is not None:
-            s.writer.close()
-        s.board.close()
+        _finish(s, exc)
+    if plot is not None:
+        from .plots import plot_sweep
+        plot_sweep(plot, res)
+    return res
 
 
 def load(*, bitstream, board, variant="instrument", flash=False, plot=None, progress=None):
