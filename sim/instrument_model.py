@@ -12,7 +12,9 @@ Composition (all with the gateware's cycle semantics):
 * the moving-average accumulator (:func:`sim.accumulator_model.accumulate`) over the records
   since the last ``ACC_START``;
 * the RLG input-rate schedule: the physics (:mod:`sim.physics`) gives the extra RLG angle of each
-  physics step, turned into the emulator's per-tick rate ``r``.
+  physics step, turned into the emulator's per-tick rate ``r``; or, when the setup has a
+  ``schedule`` (:class:`sim.twin.RateSchedule`, e.g. recorded from an RTL bench), the rates it
+  lists, at their ticks.
 
 ``tick`` is the next cycle not yet simulated. Commands act in cycle ``tick``.
 """
@@ -311,11 +313,17 @@ class InstrumentModel:
     # --- RLG input schedule ----------------------------------------------------------------
 
     def _extend_schedule(self, to):
-        """Defines the RLG input rate for all ticks < ``to`` from the physics."""
+        """Defines the RLG input rate for all ticks < ``to`` from the physics, or from the
+        setup's recorded ``schedule`` when it has one."""
         start = self._sched_end
         if to <= start:
             return
         tw = self.twin
+        if tw.schedule is not None:
+            for tick, r in tw.schedule.rates(start, to):
+                self.rlg.set_rate(tick, r)
+            self._sched_end = to
+            return
         step = tw.physics_ticks
         grid = np.arange((start // step + 1) * step, to, step, dtype=np.int64)
         ts = self.table._ts

@@ -7,6 +7,7 @@ in-process; :func:`board_from_options` is what ``nf-host sim-board`` and ``--sim
 """
 
 import math
+from bisect import bisect_left
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,7 +22,8 @@ from .physics.rlg import RlgModel
 from .preset import load_preset
 from .trajectory import TableTrajectory, RlgTrajectory, PlatformTrajectory
 
-__all__ = ["TwinSetup", "build_setup", "make_board", "board_from_options", "SIM_BUILD_HASH"]
+__all__ = ["TwinSetup", "RateSchedule", "build_setup", "replay_setup", "make_board",
+           "board_from_options", "SIM_BUILD_HASH"]
 
 #: BUILD_HASH the simulated board reports ("twin" in ASCII, then zeros).
 SIM_BUILD_HASH = 0x6E_69_77_74
@@ -34,9 +36,28 @@ def _log2_exact(n, what):
     return k
 
 
+class RateSchedule:
+    """A given RLG input-rate schedule: ``changes`` ``[(tick, r)]``, ``rlg_rate`` = ``r``
+    (2^-64 count per tick) from cycle ``tick`` on, ticks increasing; 0 before the first."""
+
+    def __init__(self, changes):
+        self.ticks = [int(t) for t, _ in changes]
+        self.values = [int(r) for _, r in changes]
+        if any(b <= a for a, b in zip(self.ticks, self.ticks[1:])):
+            raise ValueError("rate changes must be at increasing ticks")
+
+    def rates(self, t0, t1):
+        """The changes ``(tick, r)`` at ticks in ``[t0, t1)``."""
+        lo, hi = bisect_left(self.ticks, t0), bisect_left(self.ticks, t1)
+        return list(zip(self.ticks[lo:hi], self.values[lo:hi]))
+
+
 @dataclass
 class TwinSetup:
-    """Everything the instrument model needs, derived from one preset and seed."""
+    """Everything the instrument model needs, derived from one preset and seed.
+
+    ``schedule`` (a :class:`RateSchedule`), when given, replaces the physics as the source of
+    the RLG input rate (``gyro``, ``platform`` and ``preset`` are then not used)."""
     preset: object
     seed: int
     clock_hz: int
@@ -50,6 +71,7 @@ class TwinSetup:
     fast_moves: bool = True
     ident: dict = field(default_factory=dict)
     move_ends: list = field(default_factory=list)
+    schedule: object = None
 
     def make_trajectories(self):
         table = TableTrajectory(self.emulator)
@@ -114,6 +136,17 @@ def build_setup(preset="paper", *, seed=None, overrides=None, fast_moves=True):
         gyro=RlgModel(r, rng=rng), platform=PlatformModel(pl, zero_azimuth=preset.site.zero_azimuth),
         q_rad=2 * math.pi / em.rlg_cpr, physics_ticks=max(1, round(b.coarse_step * clock)),
         fast_moves=fast_moves, ident=ident)
+
+
+def replay_setup(*, clock_hz, emulator, core, step_width, schedule, ident=None):
+    """A :class:`TwinSetup` without physics: emulator (:class:`hdl.emulator.EmulatorParams`)
+    and core (:class:`hdl.params.CoreParams`) parameters as built, the RLG input rate from
+    ``schedule`` (:class:`RateSchedule`), platform moves stepped exactly (``fast_moves`` off).
+    For replaying an RTL bench's inputs on the board model."""
+    return TwinSetup(
+        preset=None, seed=0, clock_hz=int(clock_hz), emulator=emulator, core=core, gyro=None,
+        platform=None, q_rad=2 * math.pi / max(1, emulator.rlg_cpr), physics_ticks=1,
+        step_width=step_width, fast_moves=False, ident=dict(ident or {}), schedule=schedule)
 
 
 def make_board(preset="paper", *, seed=None, overrides=None, fast_moves=True, idle_limit=0.25):
