@@ -65,12 +65,18 @@ class DeviceTransport(Transport):
     def write(self, data):
         if not self._open:
             raise LinkLost("the simulated board's transport is closed")
-        self.device.write(bytes(data))
+        try:
+            self.device.write(bytes(data))
+        except (ConnectionError, OSError) as exc:
+            raise LinkLost(f"the simulated board went away: {exc}") from exc
 
     def read(self, size):
         if not self._open:
             raise LinkLost("the simulated board's transport is closed")
-        return bytes(self.device.read(size))
+        try:
+            return bytes(self.device.read(size))
+        except (ConnectionError, OSError) as exc:
+            raise LinkLost(f"the simulated board went away: {exc}") from exc
 
     def close(self):
         self._open = False

@@ -122,3 +122,21 @@ def test_udev_rule_covers_both_bridges():
     ids = {(re.search(r'idVendor}=="(\w+)"', l).group(1), re.search(r'idProduct}=="(\w+)"', l).group(1))
            for l in active}
     assert ids == {("0403", "6015"), ("0403", "6010")}
+
+
+def test_device_transport_maps_a_closed_device_to_link_lost():
+    from host.errors import LinkLost
+    from host.transport import DeviceTransport
+
+    class Gone:
+        def write(self, data):
+            raise ConnectionError("closed")
+
+        def read(self, size):
+            raise ConnectionError("closed")
+
+    t = DeviceTransport(Gone())
+    with pytest.raises(LinkLost):
+        t.write(b"x")
+    with pytest.raises(LinkLost):
+        t.read(1)
