@@ -155,8 +155,10 @@ class MovingAverageAccumulator(wiring.Component):
 
     def __init__(self, *, registered_operand=True):
         #: For fast clocks: register the adder's operand (chosen in the read cycle, used in the
-        #: write cycle; 98 more flip-flops) and add in three 32-bit lanes with carry select
-        #: (64 more LUTs). Same results, same cycles.
+        #: write cycle; 98 more flip-flops), add in three 32-bit lanes with carry select (64
+        #: more LUTs), and read the memory asynchronously into a register that a synchronous
+        #: reset clears for a word still cleared by ``start`` (LUT RAM; a block RAM would need
+        #: its own output register). Same results, same cycles.
         self.registered_operand = registered_operand
         super().__init__({
             "start": In(1), "n": In(N_WIDTH), "m": In(N_WIDTH),
@@ -235,11 +237,24 @@ class MovingAverageAccumulator(wiring.Component):
         # --- the sums' memory and its read port (shared by the host and the sequencer) ---
         m.submodules.storage = mem = memory.Memory(shape=W, depth=8, init=[])
         wr = mem.write_port()
-        rd = mem.read_port()
         zeroed = Signal(len(SUM_NAMES))          # sums cleared by start, not written since
-        rd_zero = Signal()                       # the word on rd.data reads as 0
+        rd_en = Signal()
+        rd_zero = Signal()                       # the word read now is to read as 0
         x = Signal(W)
-        m.d.comb += [x.eq(Mux(rd_zero, 0, rd.data)), self.r_data.eq(x)]
+        if self.registered_operand:
+            # The read register is written here, not by the memory's read port: a word still
+            # cleared by ``start`` reads as 0 by a synchronous reset of the register, so no mask
+            # lies between it and the adder (for LUT RAM with an asynchronous read).
+            rd = mem.read_port(domain="comb")
+            with m.If(rd_en):
+                m.d.sync += x.eq(Mux(rd_zero, 0, rd.data))
+        else:
+            rd = mem.read_port()
+            rd_zero_r = Signal()
+            m.d.comb += [rd.en.eq(rd_en), x.eq(Mux(rd_zero_r, 0, rd.data))]
+            with m.If(rd_en):
+                m.d.sync += rd_zero_r.eq(rd_zero)
+        m.d.comb += self.r_data.eq(x)
 
         # --- sequencer ---
         step = Signal(range(len(_STEPS)))
@@ -322,11 +337,11 @@ class MovingAverageAccumulator(wiring.Component):
         host = self.r_en
         blocked = host & (self.r_sel == addr)    # the host reads the word about to be written
         with m.If(host):
-            m.d.comb += [rd.addr.eq(self.r_sel), rd.en.eq(1)]
-            m.d.sync += rd_zero.eq(zeroed.bit_select(self.r_sel, 1))
+            m.d.comb += [rd.addr.eq(self.r_sel), rd_en.eq(1),
+                         rd_zero.eq(zeroed.bit_select(self.r_sel, 1))]
         with m.Elif(~writing & needed):
-            m.d.comb += [rd.addr.eq(addr), rd.en.eq(1)]
-            m.d.sync += rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))
+            m.d.comb += [rd.addr.eq(addr), rd_en.eq(1),
+                         rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))]
 
         last_step = step == len(_STEPS) - 1
         finish = Signal()                         # the sample is complete in this cycle

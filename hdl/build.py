@@ -67,8 +67,11 @@ NEXTPNR_OPTS = ["--timing-allow-fail", "--seed", "1", "--report", NEXTPNR_REPORT
 #: entry written in the same cycle. Marking a read-write collision "don't care" on its read port
 #: tells Yosys so; otherwise Yosys emulates read-before-write with a flip-flop pair and a
 #: multiplexer per bit around the block RAM (for the 384-bit record FIFO, about 1200 iCE40 logic
-#: cells).
-YOSYS_AFTER_READ = [r"setparam -set COLLISION_X_MASK 1'1 t:$memrd_v2 r:MEMID=\storage %i"]
+#: cells). (The accumulator's memory is also named ``storage``; its sequencer never reads the word
+#: it writes, and a host read of that word holds the write back. Its asynchronous read port, on
+#: the ECP5, has no collisions to mark: only clocked read ports are selected.)
+YOSYS_AFTER_READ = [r"setparam -set COLLISION_X_MASK 1'1 t:$memrd_v2 r:MEMID=\storage %i "
+                    r"r:CLK_ENABLE=1 %i"]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -132,3 +132,34 @@ def test_every_signal_constrained(reports, board):
     assert set(pinout) == set(SIGNALS)
     for signal, entry in pinout.items():
         assert entry["constrained"] == rows[signal].ball, signal
+
+
+# --- slow: the instrument variant (the whole board) ------------------------------------------
+
+@pytest.fixture(scope="module")
+def ecp5_instrument(tmp_path_factory):
+    build_dir = tmp_path_factory.mktemp("ulx3s-25f-instrument")
+    build("ulx3s-25f", build_dir, variant="instrument", verbose=False)
+    return json.loads((build_dir / "report.json").read_text())
+
+
+@pytest.mark.synthesis
+def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
+    """The whole board on the ULX3S: 100 MHz met, within the device, every block present."""
+    report = ecp5_instrument
+    assert report["variant"] == "instrument"
+    assert report["device"] == "LFE5U-25F-6BG381"
+    assert report["clock_mhz"] == 100
+    assert report["timing_met"], f"fmax {report['fmax_mhz']} MHz at 100 MHz"
+    assert report["fmax_mhz"] >= report["clock_mhz"]
+    assert report["toolchain_error"] is None and report["bitstream"] is not None
+    assert 0 < report["luts_used"] < report["luts_total"]
+    assert 0 < report["ffs_used"] < report["ffs_total"]
+    assert report["brams_used"] <= report["brams_total"]
+    memories = report["memories"]
+    for name in ("core.fifo.storage", "acc.storage", "link.rxbuf", "link.txbuf"):
+        assert f"top.instrument.{name}" in memories, memories
+    ffs = report["ffs_by_source"]
+    for source in ("hdl/latch.py", "hdl/accumulator.py", "hdl/motion.py", "hdl/regfile.py",
+                   "hdl/link.py", "hdl/sequencer.py"):
+        assert ffs.get(source, 0) > 0, (source, ffs)
