@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 BOARD  ?= ulx3s-25f
 
-.PHONY: install test sim bitstream find clean
+.PHONY: install test sim bitstream find bench clean
 
 install: $(STAMP)
 
@@ -31,6 +31,11 @@ bitstream: install
 ## a whole north find (coarse + east-west fine) against the twin: make find [ARGS="--seed 3 --json"]
 find: install
 	$(VENV)/bin/nf-host find --sim $(ARGS)
+
+## the benchmark report (paper reproduction, targets, gateware, speed) in bench/results/ (not in
+## make test; about 10 min on 2 cores): make bench [ARGS="--quick" | ARGS="--make-test-log FILE"]
+bench: install
+	$(PY) -m bench $(ARGS)
 
 clean:
 	rm -rf build

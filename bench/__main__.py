@@ -1,0 +1,91 @@
+"""``python -m bench``: regenerate bench/results/ (report.md, report.json, fig3-5.png, and
+every run's raw result in runs.json).
+
+Options: ``--quick`` (a few runs of each, to check the bench itself), ``--jobs N`` (processes,
+default min(2, CPUs)), ``--out DIR``, ``--no-build`` (do not build missing bring-up
+bitstreams), ``--build-instrument`` (build the instrument variant too, into
+build/bench/), ``--make-test-log FILE`` (a saved log of ``make test`` for its wall time).
+"""
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from sim.preset import load_preset
+from . import gateware, machine, paper, plots, report, speed
+from .runs import run_tasks
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def gyro_of_preset(preset):
+    """eq8_sigma's keyword arguments for a preset (SI)."""
+    return {"arw": preset.rlg.arw, "q": preset.rlg.pulse_equivalent,
+            "latitude": preset.site.latitude, "move_time": preset.procedure.platform_move_time,
+            "sample_time": 2 * math.pi / preset.table.rate, "bias": 0.0}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
+    ap.add_argument("--no-build", action="store_true")
+    ap.add_argument("--build-instrument", action="store_true")
+    ap.add_argument("--make-test-log", type=Path, default=None)
+    args = ap.parse_args(argv)
+    os.chdir(ROOT)
+    args.out.mkdir(parents=True, exist_ok=True)
+    jobs = args.jobs or min(2, os.cpu_count() or 1)
+    config = paper.QUICK if args.quick else paper.FULL
+    t0 = time.monotonic()
+    info = machine.machine_info()
+
+    def say(msg):
+        print(f"[bench {time.monotonic() - t0:6.0f} s] {msg}", flush=True)
+
+    say("speed: one fine find alone")
+    one = speed.one_find()
+    say(f"  {one['speed']:.0f} x real time")
+    labelled = paper.plan(config)
+    say(f"{len(labelled)} runs on {jobs} processes")
+    last = [0]
+
+    def progress(done, total):
+        if done == total or done - last[0] >= max(1, total // 10):
+            last[0] = done
+            say(f"  {done}/{total} runs")
+    w0 = time.monotonic()
+    results = run_tasks([t for _, t in labelled], jobs=jobs, progress=progress)
+    wall = time.monotonic() - w0
+    pairs = list(zip([lab for lab, _ in labelled], results))
+    preset = load_preset("paper")
+    analysis = paper.analyse(pairs, gyro_of_preset(preset))
+    sweep = paper.merge_sweep([r for lab, r in pairs if lab == "fig5"])
+    say("gateware reports")
+    gw = gateware.collect(ROOT, build_missing=not args.no_build,
+                          build_instrument=args.build_instrument)
+    out = {
+        "machine": info, "git": machine.git_info(ROOT), "jobs": jobs,
+        "config_name": "quick" if args.quick else "full", "config": paper.config_dict(config),
+        "analysis": analysis, "gateware": gw,
+        "speed": {"one_find": one, "runs": speed.of_runs(results, sweep=sweep, wall=wall,
+                                                          jobs=jobs)},
+        "make_test": machine.make_test_time(args.make_test_log),
+        "notes": [],
+    }
+    out["figures"] = plots.write_all(analysis, args.out)
+    out["wall_seconds"] = time.monotonic() - t0
+    report.write(out, args.out)
+    report.write_runs([{"label": lab, **r} for lab, r in pairs], args.out)
+    say(f"wrote {args.out / 'report.md'}")
+    for t in analysis["targets"]:
+        print(f"  {'MET ' if t['met'] else 'MISS'} {t['name']}: {t['value']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""report.md from the bench's results (the same dict goes to report.json)."""
+
+import json
+import math
+
+import numpy as np
+
+from .runs import ESTIMATOR_NAMES
+
+__all__ = ["markdown", "write", "write_runs"]
+
+
+def _s(d):
+    """'14.3" (13.6-15.1)' from an rms_interval dict."""
+    return f"{d['sigma']:.1f}\" ({d['low']:.1f}–{d['high']:.1f})"
+
+
+def _machine(r):
+    m, g = r["machine"], r["git"]
+    dirty = " (work tree differs from it in: " + ", ".join(g["dirty_files"]) + ")" \
+        if g.get("dirty_files") else ""
+    return [f"- commit `{g['commit']}` — {g['subject']}{dirty}",
+            f"- machine: kind `{m['machine_kind']}`, {m['cpu']}, {m['cpus']} CPUs, "
+            f"{m['memory_gib']} GiB; {m['system']}; Python {m['python']}; "
+            + ", ".join(f"{k} {v}" for k, v in m["packages"].items()),
+            f"- run at {m['date']}, load average at start {m['load_average_at_start']}, "
+            f"{r['jobs']} processes, config `{r['config_name']}`, "
+            f"bench wall time {r['wall_seconds']:.0f} s"]
+
+
+def _fig3(a):
+    f = a["fig3"]
+    out = ["## 1. Paper reproduction (preset \"paper\")", "",
+           "Every find below is the host's east-west fine find (`host.procedures.fine_find`) on a "
+           "fresh twin per seed, with the sensitive axis first at east **taken from the twin's "
+           "truth** (the paper had it from a preliminary find); the four estimators are computed "
+           "on the same two dwells (`compare_estimators`). σ is the RMS of the azimuth error "
+           "against the twin's truth over the runs, with its 68 % interval (χ²).",
+           "", "### 1a. Ten 200-s finds (paper Fig. 3) — `fig3.png`", "",
+           f"Find time {f['find_time']:.1f} s (two dwells of {f['dwell_time'] / 2:.1f} s, 3 bias "
+           f"cycles = 48 revolutions + 6 reversal samples each, and the 8-s move); moving "
+           f"average M = {f['moving_m'].get('m')}, N = {f['moving_m'].get('n')}.", "",
+           "| run | seed | " + " | ".join(ESTIMATOR_NAMES) + " |",
+           "|---|---|" + "---|" * len(ESTIMATOR_NAMES)]
+    for i, r in enumerate(f["per_run"], 1):
+        out.append(f"| {i} | {r['seed']} | "
+                   + " | ".join(f"{r['error'][n]:+.1f}\"" for n in ESTIMATOR_NAMES) + " |")
+    out.append("| **σ of the ten** | | " + " | ".join(f"**{_s(f['ten'][n])}**"
+                                                      for n in ESTIMATOR_NAMES) + " |")
+    out.append(f"| σ of all {f['all']['moving']['runs']} 200-s runs | | "
+               + " | ".join(_s(f["all"][n]) for n in ESTIMATOR_NAMES) + " |")
+    out.append("| mean error, all runs | | " + " | ".join(f"{f['all'][n]['mean']:+.1f}\""
+                                                      for n in ESTIMATOR_NAMES) + " |")
+    out.append("| σ the estimator reports (ARW noise model) | | "
+               + " | ".join(f"{f['sigma_model'][n]:.1f}\"" for n in ESTIMATOR_NAMES) + " |")
+    e = f["eq8"]
+    out += ["", f"Paper: moving average {a['paper']['moving_200s']}; ordinary average "
+            f"{a['paper']['ordinary_200s']}. Eq. 8 at this find time: ordinary {e['ordinary']:.1f}\", "
+            f"moving {e['moving']:.1f}\", quantization-free limit {e['limit']:.1f}\".",
+            "Per-run σ from the dwell's own scatter (`noise=None`, the paper's way of quoting a "
+            "σ per run) is in report.json (`fig3.per_run[].sigma_data`); for whole counts it "
+            "errs high (host.estimators documents why), so the figure shows the errors.",
+            "Note: the interpolated estimator's *reported* σ uses the whole-count rounding "
+            "(1/12 count²) as its mark error, so it equals the ordinary average's; its "
+            "measured scatter is the one to read.", ""]
+    return out
+
+
+def _fig4(a):
+    out = ["### 1b. σ against find time (paper Fig. 4) — `fig4.png`", "",
+           "Whole bias cycles per position only (a dwell must start and end at the same phase "
+           "of the forward/backward sequence): with 8 turns each way the finds are 72, 136, "
+           "200 … 584 s; the 40-, 72- and 104-s points reverse the table every 4 turns "
+           "(`table.turns = 4`), the only change to the preset. Eq. 8 uses the preset's ARW "
+           "with B = 0 and T = find time − 8 s.", "",
+           "| find time | turns | runs | " + " | ".join(ESTIMATOR_NAMES)
+           + " | eq. 8 ordinary | eq. 8 moving | eq. 8 limit |",
+           "|---|---|---|" + "---|" * (len(ESTIMATOR_NAMES) + 3)]
+    pts = a["fig4"] + [{"find_time": a["fig3"]["find_time"], "turns": 8,
+                        "sigma": a["fig3"]["all"], "eq8": a["fig3"]["eq8"]}]
+    for p in sorted(pts, key=lambda p: (p["find_time"], p["turns"])):
+        out.append(f"| {p['find_time']:.0f} s | {p['turns']} | {p['sigma']['moving']['runs']} | "
+                   + " | ".join(_s(p["sigma"][n]) for n in ESTIMATOR_NAMES) + " | "
+                   + " | ".join(f"{p['eq8'][k]:.1f}\"" for k in ("ordinary", "moving", "limit"))
+                   + " |")
+    out += ["", f"Paper: moving average {a['paper']['moving_400s']} at 400 s.", ""]
+    return out
+
+
+def _fig5(a):
+    f = a["fig5"]
+    out = ["### 1c. Linearity near east (paper Fig. 5) — `fig5.png`", "",
+           f"{len(f['x'])} fine finds of 200 s on {f['parts']} twins (a fresh one every "
+           f"{len(f['x']) // max(f['parts'], 1)} finds; seeds {f['seeds'][0]}…), position 1 at "
+           f"{f['start_arcmin']:.0f}′ + X·{f['step_arcmin']:.3f}′ from east (east from the "
+           "twin's truth), X = 0, 1, …; Y = the measured heading of position 1 from east, "
+           "arc-minutes. The platform encoder (2^19 counts per turn, 2.47″) rounds each "
+           "commanded position; the commanded and the encoder's positions fit as shown.", "",
+           "| | slope, ′/find | intercept, ′ | σ slope | σ intercept | residual RMS |",
+           "|---|---|---|---|---|---|",
+           "| ideal | 1.002 | −60 | | | |", "| paper (moving average) | 1.002 | −59.93 | | | |"]
+    rows = [(f"commanded positions", f["ideal_commanded"]),
+            ("encoder positions (truth)", f["actual_platform"])]
+    rows += [(n, f["fits"][n]) for n in ESTIMATOR_NAMES]
+    for name, fit in rows:
+        out.append(f"| {name} | {fit['slope']:.5f} | {fit['intercept']:.3f} | "
+                   f"{fit['sigma_slope']:.5f} | {fit['sigma_intercept']:.3f} | "
+                   f"{fit['residual_rms'] * 60:.1f}″ |")
+    return out + [""]
+
+
+def _headline(a):
+    h = a["headline"]
+    t = h["find_time_for_16"]
+    best = h["best_estimator"]
+    sm = t["shortest_measured"]
+    out = ["## 2. Headline figures", "",
+           f"- best estimator: **{best}**; σ(200 s) = {_s(h['best_sigma_200'])}, "
+           f"quantization-free limit (eq. 8) {h['limit_200']:.1f}″: "
+           f"**{h['best_over_limit']:.2f} × the limit**;",
+           f"- find time for 16″ with {best}: **{t['find_time']:.0f} s** (fit of σ² = a/T + "
+           f"b/T² to all measured points; paper: 200 s with the moving average); eq. 8 says "
+           f"{t['eq8_limit']:.0f} s at the limit and {t['eq8_moving']:.0f} s for the moving "
+           "average;"]
+    if sm:
+        out.append(f"  shortest measured find at or under 16″: {sm['find_time']:.0f} s "
+                   f"({sm['turns']} turns each way), σ = {_s(sm['sigma'])};")
+    out.append(f"- the paper's method (moving average) on the same data: "
+               f"σ(200 s) = {_s(h['paper_method_sigma_200'])}.")
+    return out + [""]
+
+
+def _gateware(r):
+    g = r["gateware"]
+    out = ["## 3. Gateware (bitstream builds' report.json)", "",
+           "| board | variant | device | clock | Fmax | margin | timing | LUTs | FFs | BRAM | "
+           "LUT RAM | built |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for b in g["builds"]:
+        def frac(u, t):
+            return "–" if u is None else (f"{u} / {t} ({100 * u / t:.0f} %)" if t else str(u))
+        margin = b.get("fmax_margin")
+        out.append(f"| {b['board']} | {b['variant']} | {b['device']} | {b['clock_mhz']:g} MHz | "
+                   f"{b['fmax_mhz']} MHz | "
+                   f"{'' if margin is None else f'{margin * 100:+.0f} %'} | "
+                   f"{'met' if b['timing_met'] else '**not met**'} | "
+                   f"{frac(b['luts_used'], b['luts_total'])} | {frac(b['ffs_used'], b['ffs_total'])} | "
+                   f"{frac(b['brams_used'], b['brams_total'])} | "
+                   f"{frac(b['lutram_used'], b['lutram_total'])} | {b['built_at']} |")
+    for m in g["missing"]:
+        out.append(f"\n- missing: {m}")
+    for lg in g["log"]:
+        out.append(f"\n- built `{lg['command']}`: exit {lg['returncode']} in {lg['seconds']} s")
+    out += ["", "Reports are read as found under build/ (each states when it was built); the "
+            "instrument variant is in progress elsewhere, so its figures may lag the tree.", ""]
+    return out
+
+
+def _speed(r):
+    s = r["speed"]
+    o, sw, al = s["one_find"], s["runs"]["sweep"], s["runs"]["all_runs"]
+    mt = r.get("make_test")
+    out = ["## 4. Speed of the tools", "",
+           f"- board model, one 200-s fine find alone: {o['board_seconds']:.0f} simulated s in "
+           f"{o['wall_seconds']:.2f} s wall: **{o['speed']:.0f} × real time**;",
+           f"- the sweep ({sw['finds']} finds, sharing the CPUs with the other "
+           f"runs): {sw['board_seconds']:.0f} s in {sw['wall_seconds']:.0f} s: "
+           f"**{sw['speed']:.0f} ×**;",
+           f"- all runs of the bench: {al['board_seconds']:.0f} simulated s in "
+           f"{al['wall_seconds']:.0f} s wall on {al['jobs']} processes: {al['speed']:.0f} × "
+           f"(median per process {al['per_process_median']:.0f} ×);"]
+    if mt:
+        out.append(f"- `make test`: {mt.get('summary', '')} — pytest {mt['pytest_seconds']} s"
+                   + (f", {mt['real_seconds']:.0f} s wall with the install"
+                      if mt.get("real_seconds") else "") + f" (from `{mt['log']}`).")
+    else:
+        out.append("- `make test`: not measured (pass `--make-test-log FILE` with a saved log).")
+    out.append("- RTL bench (cocotb + Verilator) speed and the gateware-in-the-loop find are "
+               "not part of this bench.")
+    return out + [""]
+
+
+def _targets(a):
+    out = ["## 5. Targets (issue 6)", "", "| target | value | met | missed by |",
+           "|---|---|---|---|"]
+    for t in a["targets"]:
+        v = t["value"]
+        vs = ", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}"
+        by = t["by"]
+        bys = ", ".join(f"{x:.3g}" for x in by) if isinstance(by, list) else f"{by:.3g}"
+        out.append(f"| {t['name']} | {vs} {t['unit']} | {'yes' if t['met'] else '**no**'} | "
+                   f"{'' if t['met'] else bys} |")
+    return out + [""]
+
+
+def markdown(r):
+    a = r["analysis"]
+    lines = ["# North finder — benchmark report", "", "Regenerate with `make bench` "
+             "(docs/bench.md). Numbers in report.json; figures fig3–5.png beside this file.", ""]
+    lines += _machine(r) + [""]
+    lines += _fig3(a) + _fig4(a) + _fig5(a) + _headline(a) + _gateware(r) + _speed(r)
+    lines += _targets(a)
+    if r.get("notes"):
+        lines += ["## Notes", ""] + [f"- {n}" for n in r["notes"]] + [""]
+    return "\n".join(lines)
+
+
+def _clean(x):
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def write(r, out_dir):
+    """report.json and report.md into ``out_dir``."""
+    (out_dir / "report.json").write_text(json.dumps(_clean(r), indent=1) + "\n")
+    (out_dir / "report.md").write_text(markdown(r) + "\n")
+
+
+def write_runs(runs, out_dir):
+    """runs.json: every run's result as :mod:`bench.runs` returned it (SI)."""
+    (out_dir / "runs.json").write_text(json.dumps(_clean(runs)) + "\n")
