@@ -2,10 +2,10 @@
 driven by a host over the UART pins with the real protocol, and an RLG input rate changed once
 per physics step.
 
-The bench configures the board, starts the bias sequencer, starts a platform move and then an
-accumulator dwell after a few records, collects the RECORD frames from the TX pin and reads the
-accumulator's results at the end. It logs what the board model needs to
-replay the run exactly (the cycle of every command strobe, probed at the register file's
+The bench configures the board, starts the bias sequencer, and after so many records starts a
+platform move, an accumulator dwell, a stop and a restart of the bias; it collects the RECORD
+frames from the TX pin and reads the accumulator's results at the end. It logs what the board
+model needs to replay the run exactly (the cycle of every command strobe, probed at the register file's
 ``command`` output, and of every rate change) and writes it, with the records and the run time,
 as JSON to the file named by the bench configuration (``log``). test_twin.py replays it on the
 board model and compares the records.
@@ -18,7 +18,7 @@ import time
 
 import cocotb
 from cocotb.clock import Clock
-from cocotb.triggers import Timer, FallingEdge, RisingEdge, First
+from cocotb.triggers import Timer, FallingEdge, RisingEdge, First, ReadOnly
 
 from hdl.protocol import FrameType, Deframer, read_command, write_command, stream_command
 from hdl.record import decode_record
@@ -62,6 +62,7 @@ class TwinTB(ClockedTB):
         cocotb.start_soon(self._uart_monitor())
         cocotb.start_soon(self._watch_commands())
         cocotb.start_soon(self._watch_drive())
+        cocotb.start_soon(self._watch_steps())
 
     # --- monitors ----------------------------------------------------------------------------
     async def _watch_commands(self):
@@ -83,6 +84,16 @@ class TwinTB(ClockedTB):
             if now != last:
                 self.log["drive"].append((self.edge_tick(), *now))
                 last = now
+
+    async def _watch_steps(self):
+        """Every rising edge of the platform step output as (cycle it shows in, dir, en)."""
+        dut = self.dut
+        steps = self.log["steps"] = []
+        while True:
+            await RisingEdge(dut.plat_step)
+            tick = self.edge_tick()
+            await ReadOnly()                   # dir and en settled in the same time step
+            steps.append((tick, int(dut.plat_dir.value), int(dut.plat_en.value)))
 
     async def _uart_monitor(self):
         line = self.dut.uart_tx
@@ -177,6 +188,12 @@ async def twin_run(dut):
     while len(tb.records) < P.ACC_START_AFTER:
         await Timer(1000 * PERIOD_NS, unit="ns")
     await tb.command(Command.ACC_START)
+    while len(tb.records) < P.STOP_AFTER:
+        await Timer(1000 * PERIOD_NS, unit="ns")
+    await Timer(P.STOP_DELAY * PERIOD_NS, unit="ns")
+    await tb.command(Command.BIAS_STOP)
+    await Timer(P.RESTART_TICKS * PERIOD_NS, unit="ns")
+    await tb.command(Command.BIAS_START)
     await tb.until_tick(P.END_TICK + P.DRAIN_TICKS)
     acc = {name: await tb.read(name) for name in P.ACC_RESULTS}
     wall = time.perf_counter() - wall0
@@ -184,7 +201,8 @@ async def twin_run(dut):
 
     assert not tb.faults, [hex(f) for f in tb.faults]
     cmds = [bits for _, bits in tb.log["commands"]]
-    assert cmds == [Command.BIAS_START, Command.PLAT_GO, Command.ACC_START], cmds
+    assert cmds == [Command.BIAS_START, Command.PLAT_GO, Command.ACC_START, Command.BIAS_STOP,
+                    Command.BIAS_START], cmds
     assert acc["ACC_STATUS"] & 2, f"accumulator not done: {acc['ACC_STATUS']:#x}"
     # the sequencer's motor outputs follow its start strobe by one cycle
     assert tb.log["drive"][0] == (tb.log["commands"][0][0] + 1, 1, 1), tb.log["drive"][:2]

@@ -72,6 +72,15 @@ def test_twin_records_match_rtl(twin_log):
         assert not diff, f"record {i} (seq {a['seq']}): RTL vs model {diff}"
         assert set(a) == set(b)
     assert len(rtl) == len(model), (len(rtl), len(model))
+    # the bias motor outputs: the sequencer model's drive changes at the RTL's cycles
+    drive = [tuple(c) for c in log["drive"] if c[0] < P.END_TICK]
+    assert state.table.changes == drive, (state.table.changes, drive)
+    # the platform controller's step edges (closed on the core's count) at the RTL's cycles
+    steps = [(t, d) for t, d, en in log["steps"] if en and t < P.END_TICK]
+    pis = [P.EMU_PARAMS.pi0] + state.plat._pi
+    ups = [int(b > a) for a, b in zip(pis, pis[1:])]
+    assert list(zip(state.plat._ticks, ups)) == steps
+    assert len(steps) > 100 and len({d for _, d in steps}) == 2
     # the accumulator's dwell (strobe timing, first sequence number, sums)
     for name, value in log["acc"].items():
         assert state.status(name) == value, (name, value, state.status(name))

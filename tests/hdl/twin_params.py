@@ -5,8 +5,8 @@ the model's replay.
 A 1 MHz board with a 250 kbit/s UART, a table turning once per 50 ms (256 encoder counts,
 a count every ~195 ticks) with a 5 ms ramp, an RLG of 3000 counts per table revolution (a count
 every ~17 ticks, ideal quadrature shifted by a tenth of a count), two turns per direction and a
-short platform move across its index, one accumulator dwell: about 33 records with reversals
-in 1.25 s of board time.
+short platform move across its index, one accumulator dwell, a stop and restart of the bias: about 35 records with reversals in 1.45 s
+of board time.
 The rate limits of sim.trajectory hold with a wide margin (bias: 195 >= bias_hold ticks per
 count; RLG: 17 >= rlg_hold; platform: a step every >= 400 ticks).
 """
@@ -55,7 +55,7 @@ BIAS_TURNS = 2
 BIAS_MARK_TIMEOUT = 3 * REV_TICKS
 PLATFORM = {
     "PLAT_TARGET": 60,                  # counts from the index (the move crosses it at 20)
-    "PLAT_MOVE_STEPS": 150,
+    "PLAT_MOVE_STEPS": 170,             # overshoots: the approach steps back
     "PLAT_V_MAX": (1 << 32) // 400,     # a step every 400 ticks at cruise
     "PLAT_V_APPROACH": (1 << 32) // 2000,
     "PLAT_ACCEL": (1 << 48) // 400 // 4000,   # 4000 ticks to cruise
@@ -70,6 +70,11 @@ PLAT_GO_AFTER = 6
 #: have arrived; ACC_K = RLG counts per revolution, 16 fractional bits.
 ACC = {"ACC_N": 8, "ACC_M": 3, "ACC_K": EMU_PARAMS.rlg_cpr << 16}
 ACC_START_AFTER = 12
+#: The bias is stopped STOP_DELAY ticks after the STOP_AFTER-th record has arrived (on a
+#: backward leg, mid-revolution) and started again (forward) RESTART_TICKS later.
+STOP_AFTER = 29
+STOP_DELAY = REV_TICKS // 2
+RESTART_TICKS = 40_000
 ACC_RESULTS = ("ACC_STATUS", "ACC_FIRST_SEQ", "ACC_SUM_A", "ACC_SUM_D", "ACC_START_A",
                "ACC_END_A", "ACC_START_D", "ACC_END_D")
 
@@ -81,7 +86,7 @@ RATE_WALK = ONE // 40_000
 RATE_SEED = 20260406
 
 #: Bench length: the model is compared on the records latched before END_TICK.
-END_TICK = 1_250_000
+END_TICK = 1_450_000
 #: Ticks the bench runs on after END_TICK so that the frames of those records arrive.
 DRAIN_TICKS = 20_000
 
