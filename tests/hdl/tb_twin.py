@@ -168,8 +168,8 @@ class TwinTB(ClockedTB):
 
 @cocotb.test()
 async def twin_run(dut):
-    """Configure over the UART, start the bias, move the platform: collect records and log every
-    input's cycle for the board model's replay."""
+    """Configure over the UART, start the bias, move the platform, one accumulator dwell, stop
+    and restart the bias: collect records and log every input's cycle for the model's replay."""
     wall0 = time.perf_counter()
     tb = TwinTB(dut)
     await tb.start()
