@@ -3,14 +3,13 @@ the result against the twin's truth, the raw data file and its replay."""
 
 import json
 import math
-import threading
+import subprocess
+import sys
 
 import pytest
 
 from host.cli import main
 from host.datafile import read_datafile
-from sim.server import BoardServer
-from sim.twin import board_from_options
 
 ARCSEC = math.pi / 180 / 3600
 
@@ -38,12 +37,20 @@ def test_find_sim_json_against_truth_and_replay(tmp_path, capsys):
 
 
 def test_find_over_loopback_tcp(capsys):
-    server = BoardServer(lambda: board_from_options(seed=5), "127.0.0.1", 0)
-    server.start()
+    """``nf-host sim-board`` in its own process (as users run it), the find over socket://."""
+    proc = subprocess.Popen([sys.executable, "-m", "host", "sim-board", "--port", "0", "--seed", "5",
+                             "--json"], stdout=subprocess.PIPE, text=True)
     try:
-        code, doc = _json(capsys, ["find", "--device", server.url, "--latitude", "28.2", "--json"])
+        lines = [proc.stdout.readline()]
+        while lines[-1].strip() not in ("}", ""):
+            lines.append(proc.stdout.readline())
+        url = json.loads("".join(lines))["url"]
+        assert url.startswith("socket://127.0.0.1:")
+        code, doc = _json(capsys, ["find", "--device", url, "--latitude", "28.2", "--json"])
     finally:
-        server.close()
+        proc.terminate()
+        proc.wait(timeout=30)
+        proc.stdout.close()
     assert code == 0, doc
     # Over TCP the served twin runs freely between the host's requests, so which records a dwell
     # holds depends on wall-clock timing: the check is statistical, against the find's own 1σ.
