@@ -6,7 +6,10 @@ response with that tag ends the wait; a late response to an earlier, timed-out r
 resent up to ``retries`` times after a timeout; command strobes are never resent. RECORD frames
 are decoded in batches into :data:`hdl.record.RECORD_DTYPE` arrays and FAULT frames queued, apart
 from the responses. Garbage and corrupt frames are skipped (the deframer resynchronises at the next
-flag) and counted.
+flag) and counted. A RECORD whose sequence number is not after the last one received, by less
+than :data:`REORDER_WINDOW`, is a duplicate or arrived out of order: it is dropped and counted
+(``duplicate``, ``out_of_order``); the records it displaced show as a sequence gap. A step back
+by more is passed on (a board that restarted its sequence; :class:`host.board.Board` notices).
 
 Timeouts: on a real transport ``timeout`` seconds of wall time; on a simulated one (the board
 model runs inside ``read()``, so wall time says nothing) ``sim_reads`` reads in a row that bring
@@ -29,10 +32,13 @@ from hdl.record import RECORD_BYTES, RECORD_DTYPE, decode_records
 
 from .errors import LinkTimeout, ProtocolMismatch, CommandRejected
 
-__all__ = ["Link", "logging_trace", "READ_CHUNK"]
+__all__ = ["Link", "logging_trace", "READ_CHUNK", "REORDER_WINDOW"]
 
 #: Bytes asked of the transport per read.
 READ_CHUNK = 4096
+#: A record this many sequence numbers (or fewer) behind the last one is stale, not a restart.
+REORDER_WINDOW = 64
+_SEQ_MOD = 1 << 32
 
 _RESPONSE = {FrameType.READ: FrameType.READ_DATA, FrameType.WRITE: FrameType.WRITE_ACK,
              FrameType.STREAM: FrameType.STREAM_ACK}
@@ -62,6 +68,7 @@ class Link:
         self.faults = collections.deque()  # FAULT_STATUS values of FAULT frames, oldest first
         self.counts = collections.Counter()
         self._pending_tag = None
+        self._last_seq = None
 
     # --- counters ----------------------------------------------------------------------------
 
@@ -71,7 +78,8 @@ class Link:
         return {"frames_ok": self.deframer.frames_ok, "crc_errors": self.deframer.crc_errors,
                 "framing_errors": self.deframer.framing_errors,
                 **{k: self.counts[k] for k in ("bad_version", "bad_record", "stale", "unexpected",
-                                               "timeouts", "retries", "records", "faults")}}
+                                               "timeouts", "retries", "records", "faults",
+                                               "duplicate", "out_of_order")}}
 
     # --- requests ----------------------------------------------------------------------------
 
@@ -80,8 +88,11 @@ class Link:
         if not 1 <= count <= MAX_BURST:
             raise ValueError(f"a burst is 1..{MAX_BURST} words, not {count}")
         frame = self.request(FrameType.READ, struct.pack("<HB", addr, count), idempotent=True)
+        if len(frame.body) != 3 + 4 * count:
+            raise CommandRejected(f"READ_DATA of {len(frame.body)} bytes answers a READ of "
+                                  f"{addr:#x}+{count}")
         base, got = struct.unpack_from("<HB", frame.body)
-        if (base, got) != (addr, count) or len(frame.body) != 3 + 4 * count:
+        if (base, got) != (addr, count):
             raise CommandRejected(f"READ_DATA for {base:#x}+{got} answers a READ of {addr:#x}+{count}")
         return list(struct.unpack_from(f"<{count}I", frame.body, 3))
 
@@ -219,6 +230,8 @@ class Link:
                     self.counts["bad_record"] += 1
                     self._bad(f"RECORD of {len(frame.body)} bytes")
                     continue
+                if self._stale_record(frame.body):
+                    continue
                 self._record_bytes += frame.body
                 self.counts["records"] += 1
             elif frame.type is FrameType.FAULT:
@@ -239,6 +252,21 @@ class Link:
         return out
 
     _got_bytes = 0
+
+    def _stale_record(self, body):
+        """True (counted) for a duplicate or an out-of-order record; else takes its ``seq``
+        (the record's first 32 bits)."""
+        seq = int.from_bytes(body[:4], "little")
+        last = self._last_seq
+        if last is not None:
+            back = (last - seq) % _SEQ_MOD
+            if back == 0 or back <= REORDER_WINDOW:
+                kind = "duplicate" if back == 0 else "out_of_order"
+                self.counts[kind] += 1
+                self._bad(f"{kind} RECORD seq {seq} (last {last})")
+                return True
+        self._last_seq = seq
+        return False
 
     def _bad(self, reason):
         if self.trace:
