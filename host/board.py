@@ -6,6 +6,8 @@ burst from its first word (the gateware latches the rest) and written word by wo
 significant first. Times given to this API are seconds and converted to ticks of the board's clock
 (``CLOCK_HZ``, read by :meth:`Board.identify`). Waits are measured in board time (``TIMEBASE``),
 so they mean the same on hardware and on a simulated board that runs faster than real time.
+A board that restarts under the host (its TIMEBASE going back, or its record sequence starting
+again) raises :class:`host.errors.LinkLost` saying so: its configuration and state are gone.
 """
 
 from dataclasses import dataclass
@@ -21,7 +23,7 @@ from hdl.registers import (REGISTERS, Access, Command, FaultBit, BoardFlag, MAGI
 from hdl.sequencer import SeqState
 
 from .errors import (NfError, NoBoard, PermissionDenied, ProtocolMismatch, GatewareMismatch,
-                     LinkTimeout, DeviceFault, BiasFault, PlatformFault, EStop, RecordLoss)
+                     LinkLost, LinkTimeout, DeviceFault, BiasFault, PlatformFault, EStop, RecordLoss)
 from .link import Link
 from .transport import DeviceTransport, open_transport, ftdi_candidates
 
@@ -114,6 +116,7 @@ class Board:
         self.streaming = False
         self.last_seq = None
         self.seq_gaps = 0
+        self.last_timebase = None
 
     @property
     def clock_hz(self):
@@ -129,7 +132,18 @@ class Board:
         if reg.access is Access.CMD:
             raise ValueError(f"{name} is a command register: it reads 0")
         words = self.link.read(reg.address, reg.words)
-        return self._value(reg, words)
+        value = self._value(reg, words)
+        if name == "TIMEBASE":
+            self._check_timebase(value)
+        return value
+
+    def _check_timebase(self, now):
+        """LinkLost if TIMEBASE went back (the 64-bit count never wraps in practice: 5800
+        years at 100 MHz): the board restarted."""
+        last = self.last_timebase
+        self.last_timebase = now
+        if last is not None and now < last:
+            raise _board_reset(f"its time base went back from {last} to {now} ticks")
 
     def read_regs(self, names):
         """``{name: value}`` for several registers, read in as few bursts as possible."""
@@ -146,6 +160,8 @@ class Board:
             for reg in regs[i:j + 1]:
                 out[reg.name] = self._value(reg, words[reg.address - base:][:reg.words])
             i = j + 1
+        if "TIMEBASE" in out:
+            self._check_timebase(out["TIMEBASE"])
         return out
 
     @staticmethod
@@ -376,6 +392,11 @@ class Board:
         seq = recs["seq"].astype(np.int64)
         prev = np.concatenate(([self.last_seq if self.last_seq is not None else seq[0] - 1],
                                seq[:-1]))
+        back = (prev - seq) % (1 << 32)
+        if np.any((back > 0) & (back < 1 << 31)):      # the link drops duplicates and reorders
+            i = int(np.argmax((back > 0) & (back < 1 << 31)))
+            raise _board_reset(f"its record sequence went back from {int(prev[i])} to "
+                               f"{int(seq[i])}")
         gaps = int(np.count_nonzero((seq - prev) % (1 << 32) != 1))
         lost = int(np.count_nonzero(recs["lost"]))
         self.last_seq = int(seq[-1])
@@ -450,6 +471,12 @@ class Board:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _board_reset(why):
+    return LinkLost(f"the board restarted under the host: {why}",
+                    hint="check the board's power and reset line; its configuration and the "
+                         "running measurement are gone: run again")
 
 
 def _enum_name(enum, value):
