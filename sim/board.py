@@ -10,6 +10,12 @@ limit of simulated time has passed.
 Records latched while the record stream is off wait in a FIFO of the gateware's depth; one that
 finds it full is lost, counted in ``LOST_TOTAL`` and flagged in the next record written, as in
 the gateware.
+
+Fault injection (tests, ``docs/faults.md``): :meth:`SimBoard.set_inputs` (e-stop and drive-fault
+input levels), :meth:`SimBoard.stall_table` (the bias motor stops without the sequencer knowing),
+:meth:`SimBoard.reset` (the board restarts: gateware state back to its reset values), and
+``bridge_buffer`` (a USB bridge that holds only so many bytes the host has not read; more are
+dropped, as a real bridge does when the host stops reading).
 """
 
 from collections import deque
@@ -28,12 +34,20 @@ class SimBoard:
     :class:`sim.instrument_model.InstrumentModel`).
 
     ``idle_limit`` is the simulated time, in seconds, that one :meth:`read` runs forward at most
-    when nothing is pending.
+    when nothing is pending. ``bridge_buffer`` (bytes, None: unlimited) is what the USB bridge
+    holds for a host that does not read; bytes beyond it are dropped and counted
+    (``bridge_drops``).
     """
 
-    def __init__(self, model, *, idle_limit=0.25):
+    def __init__(self, model, *, idle_limit=0.25, bridge_buffer=None):
         self.model = model
         self.idle_ticks = max(1, int(idle_limit * model.clock_hz))
+        self.bridge_buffer = bridge_buffer
+        self.bridge_drops = 0
+        self.resets = 0
+        self._power_on()
+
+    def _power_on(self):
         self.regfile = RegisterFileModel(self._read_status, self._on_command, self._on_write)
         self.link = LinkModel(self.regfile)
         self._out = bytearray()
@@ -45,13 +59,45 @@ class SimBoard:
         self.closed = False
         self._push_config()
 
+    # --- fault injection -------------------------------------------------------------------
+
+    def set_inputs(self, *, estop=None, plat_fault=None, bias_fault=None):
+        """Levels of the e-stop and drive-fault inputs from now on (1 = active); a new fault
+        sends its FAULT frame at once, as the gateware does."""
+        self.model.set_inputs(estop=estop, plat_fault=plat_fault, bias_fault=bias_fault)
+        self._faults()
+
+    def stall_table(self):
+        """The bias motor stops (a stall, a broken coupling) while the sequencer still drives it:
+        the table decelerates at the emulator's acceleration and stands; marks stop arriving."""
+        m = self.model
+        m._extend_schedule(m.tick)
+        m.table.set_drive(m.tick, 0, m.seq.motor_dir)
+
+    def reset(self):
+        """The board restarts (reset button, power glitch): a fresh instrument model of the same
+        twin (time base, counters, sequencer, motion from their reset values), register file,
+        link and FIFO; bytes not yet read are gone."""
+        from .instrument_model import InstrumentModel
+        self.model = InstrumentModel(self.model.twin)
+        self.resets += 1
+        self._power_on()
+
+    def _emit(self, data):
+        """Board-to-host bytes into the bridge (at most ``bridge_buffer`` unread)."""
+        if self.bridge_buffer is not None:
+            room = max(0, self.bridge_buffer - len(self._out))
+            self.bridge_drops += max(0, len(data) - room)
+            data = data[:room]
+        self._out += data
+
     # --- byte device -----------------------------------------------------------------------
 
     def write(self, data):
         """Host-to-board bytes, acted on at once."""
         if self.closed:
             raise ConnectionError("simulated board is closed")
-        self._out += self.link.feed(bytes(data))
+        self._emit(self.link.feed(bytes(data)))
         return len(data)
 
     def read(self, size=65536):
@@ -102,7 +148,7 @@ class SimBoard:
     def _drain(self):
         if self.regfile["STREAM_CTRL"] & 1:
             while self._fifo:
-                self._out += self.link.record_frame(self._fifo.popleft())
+                self._emit(self.link.record_frame(self._fifo.popleft()))
 
     def _fault_status(self):
         status = self.model.fault_status()
@@ -116,7 +162,7 @@ class SimBoard:
         self._fault_prev = status & 0x3F
         if new:
             self._lost_at_fault = self.lost_total
-            self._out += self.link.fault_frame(status)
+            self._emit(self.link.fault_frame(status))
 
     # --- register file ---------------------------------------------------------------------
 
