@@ -123,7 +123,8 @@ class AcquisitionCore(wiring.Component):
         m.submodules.timebase = timebase = Timebase(init=p.timebase_init)
         m.submodules.latch = latch = RevolutionLatch(
             rlg_latency=p.latency(p.rlg_hold), bias_latency=p.latency(p.bias_hold),
-            seq_init=p.seq_init, lost_init=p.lost_init)
+            seq_init=p.seq_init, lost_init=p.lost_init, stage=p.record_stage,
+            lookahead=p.mark_lookahead)
         for group, dec in decoders.items():
             # (not wiring.connect: the counts' reset values differ from the latch's port defaults)
             port = getattr(latch, group)
@@ -144,8 +145,10 @@ class AcquisitionCore(wiring.Component):
         m.d.comb += [
             rec_fifo.w_data.eq(latch.rec_data.as_value()),
             rec_fifo.w_en.eq(latch.rec_en),
-            # room next cycle for one more, counting the record the latch is writing now
-            latch.rec_rdy.eq(rec_fifo.level + latch.rec_en < p.fifo_depth),
+            # staged: room next cycle for one more, counting the record the latch writes now;
+            # unstaged: room now
+            latch.rec_rdy.eq(rec_fifo.level + latch.rec_en < p.fifo_depth if p.record_stage
+                             else rec_fifo.w_rdy),
             self.records.payload.eq(rec_fifo.r_data),
             self.records.valid.eq(rec_fifo.r_rdy),
             rec_fifo.r_en.eq(self.records.ready),

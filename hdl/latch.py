@@ -34,6 +34,12 @@ class RevolutionLatch(wiring.Component):
     rlg_latency, bias_latency : int
         Cycles from an RLG / bias-encoder pin to its decoder's outputs; subtracted from the time
         base so that timestamps refer to the pins.
+    stage : bool
+        Register the record in front of the FIFO (see ``rec_data``).
+    lookahead : bool
+        Work out whether the next phase is at the mark from the present phase and registered
+        constants, so that no comparator follows the phase arithmetic (for fast clocks);
+        without it the next phase is compared (fewer logic cells). Same behaviour.
 
     Ports
     -----
@@ -50,10 +56,12 @@ class RevolutionLatch(wiring.Component):
     seq_state : In(3)
         Bias sequencer state (copied into the record).
     rec_data, rec_en, rec_rdy : Out(RECORD_LAYOUT), Out(1), In(1)
-        Record write port (to the FIFO), registered: a record latched in cycle ``m`` is written
-        in cycle ``m + 1``. ``rec_rdy`` says in cycle ``m`` whether the FIFO will take a record
-        in cycle ``m + 1``; a record latched while it is low is lost, counted, and flagged on
-        the next record written.
+        Record write port (to the FIFO). With ``stage`` (the default) registered: a record
+        latched in cycle ``m`` is written in cycle ``m + 1``, and ``rec_rdy`` says in cycle
+        ``m`` whether the FIFO will take a record in cycle ``m + 1``. Without ``stage`` the
+        record is written in cycle ``m`` and ``rec_rdy`` says whether the FIFO takes it then.
+        A record latched while ``rec_rdy`` is low is lost, counted, and flagged on the next
+        record written.
     plat_load : Out(1)
         Zero the platform count in this cycle (first platform index).
     mark, mark_record : Out(1), Out(RECORD_LAYOUT)
@@ -69,9 +77,12 @@ class RevolutionLatch(wiring.Component):
         Records lost because the FIFO was full, since reset (wrapping).
     """
 
-    def __init__(self, *, rlg_latency, bias_latency, seq_init=0, lost_init=0):
+    def __init__(self, *, rlg_latency, bias_latency, seq_init=0, lost_init=0, stage=True,
+                 lookahead=True):
         self.rlg_latency = rlg_latency
         self.bias_latency = bias_latency
+        self.stage = stage
+        self.lookahead = lookahead
         super().__init__({
             "now": In(TIMEBASE_WIDTH),
             "rlg": In(DecoderEvents()), "bias": In(DecoderEvents()), "plat": In(DecoderEvents()),
@@ -109,59 +120,76 @@ class RevolutionLatch(wiring.Component):
         # --- bias-table phase and mark detection ---
         last_phase = Signal(PHASE_WIDTH)
         before_mark = Signal(PHASE_WIDTH)
+        at_before_mark = Signal()
+        at_mark = Signal()
+        phase = self.phase
         # Constants derived from the (quasi-static) configuration inputs, registered: they follow
         # the inputs one cycle late.
         before_mark_in = Mux(self.mark_pos == 0, self.bias_cpr - 1, self.mark_pos - 1)
         last_in = self.bias_cpr - 1
-        derived = {
-            "before_mark_m1": before_mark_in - 1, "before_mark_p1": before_mark_in + 1,
-            "mark": self.mark_pos, "mark_m1": self.mark_pos - 1, "mark_p1": self.mark_pos + 1,
-        }
-        flags = {
-            "last_is_before_mark": last_in == before_mark_in, "last_is_mark": last_in == self.mark_pos,
-            "zero_is_before_mark": before_mark_in == 0, "zero_is_mark": self.mark_pos == 0,
-        }
-        consts = {}
-        for name, value in {**derived, **flags}.items():
-            consts[name] = Signal(1 if name in flags else PHASE_WIDTH, name=name)
-            m.d.sync += consts[name].eq(value)
-        m.d.sync += [last_phase.eq(self.bias_cpr - 1), before_mark.eq(before_mark_in)]
+        if self.lookahead:
+            derived = {
+                "before_mark_m1": before_mark_in - 1, "before_mark_p1": before_mark_in + 1,
+                "mark": self.mark_pos, "mark_m1": self.mark_pos - 1, "mark_p1": self.mark_pos + 1,
+            }
+            flags = {
+                "last_is_before_mark": last_in == before_mark_in, "last_is_mark": last_in == self.mark_pos,
+                "zero_is_before_mark": before_mark_in == 0, "zero_is_mark": self.mark_pos == 0,
+            }
+            consts = {}
+            for name, value in {**derived, **flags}.items():
+                consts[name] = Signal(1 if name in flags else PHASE_WIDTH, name=name)
+                m.d.sync += consts[name].eq(value)
+            m.d.sync += [last_phase.eq(last_in), before_mark.eq(before_mark_in)]
 
-        phase = self.phase
-        wrap_up = Signal()
-        wrap_down = Signal()
-        m.d.comb += [wrap_up.eq(phase >= last_phase), wrap_down.eq(phase == 0)]
-        with m.If(bias.index & ~self.index_seen):
-            m.d.sync += [phase.eq(0), self.index_seen.eq(1)]
-        with m.Elif(bias.inc):
-            m.d.sync += phase.eq(Mux(wrap_up, 0, phase + 1))
-        with m.Elif(bias.dec):
-            m.d.sync += phase.eq(Mux(wrap_down, last_phase, phase - 1))
-
-        # Whether the next phase is just below the mark / on it, worked out from the present
-        # phase (modulo 2**24, exactly as the update above) so that no comparator follows the
-        # phase arithmetic and none lies on the path into the record.
-        def next_phase_equals(target, target_m1, target_p1, zero_is, last_is):
-            cond = Signal()
+            wrap_up = Signal()
+            wrap_down = Signal()
+            m.d.comb += [wrap_up.eq(phase >= last_phase), wrap_down.eq(phase == 0)]
             with m.If(bias.index & ~self.index_seen):
-                m.d.comb += cond.eq(zero_is)
+                m.d.sync += [phase.eq(0), self.index_seen.eq(1)]
             with m.Elif(bias.inc):
-                m.d.comb += cond.eq(Mux(wrap_up, zero_is, phase == target_m1))
+                m.d.sync += phase.eq(Mux(wrap_up, 0, phase + 1))
             with m.Elif(bias.dec):
-                m.d.comb += cond.eq(Mux(wrap_down, last_is, phase == target_p1))
-            with m.Else():
-                m.d.comb += cond.eq(phase == target)
-            return cond
+                m.d.sync += phase.eq(Mux(wrap_down, last_phase, phase - 1))
 
-        at_before_mark = Signal()
-        at_mark = Signal()
-        c = consts
-        m.d.sync += [
-            at_before_mark.eq(next_phase_equals(before_mark, c["before_mark_m1"], c["before_mark_p1"],
-                                                c["zero_is_before_mark"], c["last_is_before_mark"])),
-            at_mark.eq(next_phase_equals(c["mark"], c["mark_m1"], c["mark_p1"],
-                                         c["zero_is_mark"], c["last_is_mark"])),
-        ]
+            # Whether the next phase is just below the mark / on it, worked out from the present
+            # phase (modulo 2**24, exactly as the update above) so that no comparator follows the
+            # phase arithmetic and none lies on the path into the record.
+            def next_phase_equals(target, target_m1, target_p1, zero_is, last_is):
+                cond = Signal()
+                with m.If(bias.index & ~self.index_seen):
+                    m.d.comb += cond.eq(zero_is)
+                with m.Elif(bias.inc):
+                    m.d.comb += cond.eq(Mux(wrap_up, zero_is, phase == target_m1))
+                with m.Elif(bias.dec):
+                    m.d.comb += cond.eq(Mux(wrap_down, last_is, phase == target_p1))
+                with m.Else():
+                    m.d.comb += cond.eq(phase == target)
+                return cond
+
+            c = consts
+            m.d.sync += [
+                at_before_mark.eq(next_phase_equals(before_mark, c["before_mark_m1"], c["before_mark_p1"],
+                                                    c["zero_is_before_mark"], c["last_is_before_mark"])),
+                at_mark.eq(next_phase_equals(c["mark"], c["mark_m1"], c["mark_p1"],
+                                             c["zero_is_mark"], c["last_is_mark"])),
+            ]
+        else:
+            mark_r = Signal(PHASE_WIDTH)
+            m.d.sync += [last_phase.eq(last_in), before_mark.eq(before_mark_in),
+                         mark_r.eq(self.mark_pos)]
+            nxt = Signal(PHASE_WIDTH)
+            m.d.comb += nxt.eq(phase)
+            with m.If(self.bias.index & ~self.index_seen):
+                m.d.comb += nxt.eq(0)
+                m.d.sync += self.index_seen.eq(1)
+            with m.Elif(self.bias.inc):
+                m.d.comb += nxt.eq(Mux(phase >= last_phase, 0, phase + 1))
+            with m.Elif(self.bias.dec):
+                m.d.comb += nxt.eq(Mux(phase == 0, last_phase, phase - 1))
+            # the same registers as above: whether the next phase is just below the mark / on it
+            m.d.sync += [phase.eq(nxt), at_before_mark.eq(nxt == before_mark),
+                         at_mark.eq(nxt == mark_r)]
 
         mark_up = Signal()
         mark_down = Signal()
@@ -222,11 +250,18 @@ class RevolutionLatch(wiring.Component):
             rec.flags.seq_state.eq(self.seq_state),
             rec.flags.lost_count.eq(pend_lost),
         ]
-        # One register stage between the latch and the FIFO: ``rec_rdy`` must say whether there
-        # is room for a record in the next cycle, counting the one this stage is writing.
         written = mark & self.rec_rdy
-        m.d.sync += [self.rec_en.eq(written), self.rec_data.eq(rec), self.mark.eq(mark)]
-        m.d.comb += self.mark_record.eq(self.rec_data)
+        m.d.sync += self.mark.eq(mark)
+        if self.stage:
+            # One register stage between the latch and the FIFO: ``rec_rdy`` must say whether
+            # there is room for a record in the next cycle, counting the one this stage writes.
+            m.d.sync += [self.rec_en.eq(written), self.rec_data.eq(rec)]
+            m.d.comb += self.mark_record.eq(self.rec_data)
+        else:
+            # The FIFO takes the record straight away; only what reads ``mark_record`` keeps
+            # flip-flops of it (the rest have no load).
+            m.d.comb += [self.rec_en.eq(written), self.rec_data.eq(rec)]
+            m.d.sync += self.mark_record.eq(rec)
 
         with m.If(mark):
             m.d.sync += [

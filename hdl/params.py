@@ -52,6 +52,13 @@ class CoreParams:
     lost_init: int = 0
     #: Reset value of the illegal-transition counters.
     errors_init: int = 0
+    #: Register the record between the latch and the FIFO (for fast clocks): the FIFO takes a
+    #: record the cycle after its crossing. Without it (fewer flip-flops) the FIFO takes it in
+    #: the crossing's cycle; ``mark`` and ``mark_record`` are the same either way.
+    record_stage: bool = True
+    #: Work out the mark crossing from the present phase and registered constants (for fast
+    #: clocks; hdl.latch ``lookahead``); without it the next phase is compared (fewer cells).
+    mark_lookahead: bool = True
 
     def __post_init__(self):
         for name in ("rlg_hold", "bias_hold", "plat_hold"):

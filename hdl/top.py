@@ -5,7 +5,7 @@ and the UART are the board's own amaranth-boards resources (``default_clk``, ``"
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from amaranth import Elaboratable, Module, Signal, ClockDomain, ClockSignal, ResetSignal, Const
 from amaranth.lib import io, cdc
@@ -184,10 +184,14 @@ class AcquisitionTop(Elaboratable):
         from .instrument import Instrument, InstrumentParams, INPUT_PINS, OUTPUT_PINS
         assert (INPUT_PINS, OUTPUT_PINS) == (INPUT_NAMES, OUTPUT_NAMES)
         self.divisor = round(f_clk / self.baud)
-        # the accumulator's operand register is needed at 100 MHz only (ECP5), not at 48 (iCE40)
+        # the accumulator's operand register and the record register in front of the FIFO are
+        # needed at 100 MHz only (ECP5), not at 48 (iCE40, short of logic cells)
+        fast = clock.family == "ecp5"
         m.submodules.instrument = inst = Instrument(params=InstrumentParams(
-            clock_hz=round(f_clk), baud=self.baud, core=self.params, build_hash=self.build_hash,
-            acc_registered_operand=clock.family == "ecp5"))
+            clock_hz=round(f_clk), baud=self.baud, build_hash=self.build_hash,
+            core=replace(self.params, record_stage=self.params.record_stage and fast,
+                         mark_lookahead=self.params.mark_lookahead and fast),
+            acc_registered_operand=fast))
         for name in PIN_NAMES + INPUT_NAMES:
             m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
         for name in OUTPUT_NAMES:

@@ -12,10 +12,15 @@ from bench_params import CORE_PARAMS
 pytestmark = pytest.mark.cocotb
 
 
-@pytest.fixture(scope="module")
-def core_bench():
-    return Bench("acq_core", AcquisitionCore(params=CORE_PARAMS),
-                 config={"params": dataclasses.asdict(CORE_PARAMS)})
+@pytest.fixture(scope="module", params=[True, False], ids=["fast", "small"])
+def core_bench(request):
+    """The core as the ECP5 builds it and as the iCE40 does: without the record register in
+    front of the FIFO (record_stage) and the mark look-ahead (mark_lookahead)."""
+    params = dataclasses.replace(CORE_PARAMS, record_stage=request.param,
+                                 mark_lookahead=request.param)
+    name = "acq_core" if request.param else "acq_core_small"
+    return Bench(name, AcquisitionCore(params=params),
+                 config={"params": dataclasses.asdict(params)})
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_core"))
