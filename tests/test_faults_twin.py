@@ -89,6 +89,13 @@ def records_in(data):
     return decode_records(b"".join(f.body for f in frames))
 
 
+def settle(dev):
+    """Run the board a little (the model acts on an input level in its next cycle; on the real
+    board time runs on by itself); returns the model."""
+    dev.run_for(1000)
+    return dev.model
+
+
 def stopped(model):
     """The motors are off: sequencer not driving the table, platform not stepping."""
     return not model.seq.motor_en and model.motion.state in (
@@ -106,7 +113,7 @@ def test_estop_during_a_platform_move(inject, tmp_path, capsys):
     assert "ESTOP" in err and "hint:" in err
     dev = made[0]
     assert dev.fired_at is not None
-    model = dev.model
+    model = settle(dev)
     assert model.motion.state == MotionState.FAULT and model.seq.state == SeqState.FAULT
     assert model.seq.fault_cause & SEQ_CAUSE_ESTOP
     assert stopped(model)
@@ -122,7 +129,7 @@ def test_estop_during_a_dwell(inject, tmp_path):
     made = inject(in_dwell(20), lambda b: b.set_inputs(estop=1))
     with pytest.raises(EStop, match="ESTOP"):
         procedures.find(sim=True, seed=3, east_angle=EAST, out=str(tmp_path / "e.nfr"))
-    model = made[0].model
+    model = settle(made[0])
     assert model.seq.state == SeqState.FAULT and model.seq.fault_cause & SEQ_CAUSE_ESTOP
     assert stopped(model)
     assert model.fault_status() & FaultBit.ESTOP
@@ -132,7 +139,8 @@ def test_platform_drive_fault_during_a_move(inject, capsys):
     made = inject(moving, lambda b: b.set_inputs(plat_fault=1), fast_moves=False)
     assert main(["find", "--sim", "--seed", "2", "--east", "42.75"]) == PlatformFault.exit_code
     assert "PLAT_DRIVE" in capsys.readouterr().err
-    model = made[0].model
+    model = settle(made[0])     # the bias table stopped by the host (the drive fault is the
+                                # platform's only): the safe state after an error
     assert model.motion.state == MotionState.FAULT and stopped(model)
 
 
@@ -140,7 +148,7 @@ def test_bias_drive_fault_during_a_dwell(inject):
     made = inject(in_dwell(20), lambda b: b.set_inputs(bias_fault=1))
     with pytest.raises(BiasFault, match="BIAS_DRIVE"):
         procedures.find(sim=True, seed=3, east_angle=EAST)
-    model = made[0].model
+    model = settle(made[0])
     assert model.seq.state == SeqState.FAULT and model.seq.fault_cause & SEQ_CAUSE_DRIVE
     assert stopped(model)
 
