@@ -152,8 +152,10 @@ class Link(wiring.Component):
             m.d.comb += [tx_w.data.eq(value), tx_w.en.eq(1)]
             m.d.sync += out_len.eq(out_len + 1)
 
-        burst_ok = (count != 0) & (count <= MAX_BURST)
-        addr_ok = (base + count) <= regs.size
+        # the header's checks, registered in CHECK (DECODE then starts from flip-flops)
+        version_ok, burst_ok, addr_ok = Signal(), Signal(), Signal()
+        len_read, len_write, len_stream = Signal(), Signal(), Signal()
+        is_read, is_write, is_stream = Signal(), Signal(), Signal()
 
         with m.FSM(name="executor"):
             with m.State("IDLE"):
@@ -167,13 +169,24 @@ class Link(wiring.Component):
                 with m.If(rd_idx != 0):
                     m.d.sync += [hdr.eq(Cat(hdr[8:], rx_r.data)), got.eq(got + 1)]
                 with m.If(got == 5):
-                    m.next = "DECODE"
+                    m.next = "CHECK"
+            with m.State("CHECK"):
+                m.d.sync += [
+                    version_ok.eq(version == PROTOCOL_VERSION),
+                    burst_ok.eq((count != 0) & (count <= MAX_BURST)),
+                    addr_ok.eq((base + count) <= regs.size),
+                    len_read.eq(length == 8), len_write.eq(length == 8 + 4 * count),
+                    len_stream.eq(length == 6),
+                    is_read.eq(ftype == FrameType.READ), is_write.eq(ftype == FrameType.WRITE),
+                    is_stream.eq(ftype == FrameType.STREAM),
+                ]
+                m.next = "DECODE"
             with m.State("DECODE"):
-                with m.If(version != PROTOCOL_VERSION):
+                with m.If(~version_ok):
                     m.d.sync += err_code.eq(ErrorCode.BAD_VERSION)
                     m.next = "ERROR"
-                with m.Elif(ftype == FrameType.READ):
-                    with m.If(length != 8):
+                with m.Elif(is_read):
+                    with m.If(~len_read):
                         m.d.sync += err_code.eq(ErrorCode.BAD_LENGTH)
                         m.next = "ERROR"
                     with m.Elif(~burst_ok):
@@ -185,8 +198,8 @@ class Link(wiring.Component):
                     with m.Else():
                         m.d.sync += bus_addr.eq(base)
                         m.next = "ACK_HEADER"
-                with m.Elif(ftype == FrameType.WRITE):
-                    with m.If(length != 8 + 4 * count):
+                with m.Elif(is_write):
+                    with m.If(~len_write):
                         m.d.sync += err_code.eq(ErrorCode.BAD_LENGTH)
                         m.next = "ERROR"
                     with m.Elif(~burst_ok):
@@ -198,8 +211,8 @@ class Link(wiring.Component):
                     with m.Else():
                         m.d.sync += [rd_idx.eq(6), bus_addr.eq(base)]
                         m.next = "WRITE_FETCH"
-                with m.Elif(ftype == FrameType.STREAM):
-                    with m.If(length != 6):
+                with m.Elif(is_stream):
+                    with m.If(~len_stream):
                         m.d.sync += err_code.eq(ErrorCode.BAD_LENGTH)
                         m.next = "ERROR"
                     with m.Else():
@@ -236,7 +249,7 @@ class Link(wiring.Component):
                 with m.If(out_len == 5):
                     m.d.sync += k.eq(0)
                     m.next = "READ_ADDR"
-                    with m.If(ftype == FrameType.WRITE):
+                    with m.If(is_write):
                         m.next = "SEND"
             with m.State("READ_ADDR"):
                 m.d.comb += [bus.addr.eq(bus_addr), bus.r_en.eq(1)]
