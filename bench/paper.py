@@ -55,11 +55,13 @@ class Config:
     sweep_step_arcmin: float = 1.002    #: its step, arc-minutes
     sweep_start_arcmin: float = -60.0   #: its first heading from east, arc-minutes
     seed: int = 10_000                  #: first seed
+    runs_diag: int = 30                 #: finds per diagnostic (lock-in, off east)
+    diag_offset_arcmin: float = 30.0    #: the off-east diagnostic's offset, arc-minutes
 
 
 FULL = Config()
 QUICK = Config(runs_200=10, runs_grid=3, grid_cycles=(1, 6), short_cycles=(3,),
-               runs_short_last=4, sweep_count=8, sweep_part=4)
+               runs_short_last=4, sweep_count=8, sweep_part=4, runs_diag=3)
 
 
 def plan(config):
@@ -86,6 +88,18 @@ def plan(config):
             out.append(("fig4", ("fine_find", dict(
                 seed=base + 1000 * cyc + i, samples=samples_for_cycles(cyc, turns=c.short_turns),
                 settings={"table.turns": c.short_turns}))))
+    # Diagnostics of the twin's lock-in at the table reversals: 200-s finds at east without it,
+    # and at diag_offset from east with and without it (the seeds of the first fig3 runs).
+    off = c.diag_offset_arcmin * ARCMIN
+    no_lock = {"rlg.lock_in": 0.0}
+    for label, offset, settings in (("diag:east, no lock-in", 0.0, no_lock),
+                                    ("diag:off east", off, None),
+                                    ("diag:off east, no lock-in", off, no_lock)):
+        for i in range(c.runs_diag):
+            kw = dict(seed=c.seed + 1 + i, samples=48, offset=offset)
+            if settings:
+                kw["settings"] = settings
+            out.append((label, ("fine_find", kw)))
     return out
 
 
@@ -162,26 +176,33 @@ def _best(fig3):
     return min(ESTIMATOR_NAMES, key=lambda n: fig3["all"][n]["sigma"])
 
 
-def _time_for_16(fig3, fig4, best, gyro):
+def _time_for_16(fig3, fig4, best, gyro, *, turns=8):
     """The find time for 16" of the best estimator: from a fit of eq. 7's form to its measured
-    sigmas (all points), and the measured points around it."""
-    pts = [(p["find_time"], p["sigma"][best]["sigma"]) for p in fig4]
+    sigmas with the preset's ``turns`` (the 4-turn points are another instrument: twice the
+    reversals), and the measured points around it."""
+    pts = [(p["find_time"], p["sigma"][best]["sigma"]) for p in fig4 if p["turns"] == turns]
     pts.append((fig3["find_time"], fig3["all"][best]["sigma"]))
     move = gyro["move_time"]
-    t_int = np.array([2 * (tf - move) / 2 for tf, _ in pts])
+    t_int = np.array([tf - move for tf, _ in pts])
     sig = np.array([s for _, s in pts])
     a, b = fit_sigma_curve(t_int, sig)
     t16 = time_for_sigma(TARGETS["sigma_target"], a, b) + move
     limit16 = eq8_find_time_for(TARGETS["sigma_target"] * ARCSEC, kind="limit", **gyro)
     moving16 = eq8_find_time_for(TARGETS["sigma_target"] * ARCSEC, kind="moving", **gyro)
-    meeting = sorted((p for p in fig4 if p["sigma"][best]["sigma"] <= TARGETS["sigma_target"]),
-                     key=lambda p: p["find_time"])
+    meeting = sorted((p for p in fig4 if p["sigma"][best]["sigma"] <= TARGETS["sigma_target"]
+                      and p["turns"] == turns), key=lambda p: p["find_time"])
+    under = [p for p in fig4 if p["find_time"] <= TARGETS["time_for_16"]]
+    longest_under = max(under, key=lambda p: p["find_time"]) if under else None
     return {"fit": {"a": a, "b": b, "form": "sigma^2 = a/T + b/T^2, T = find time - move, s"},
             "find_time": t16, "eq8_limit": limit16, "eq8_moving": moving16,
             "shortest_measured": ({"find_time": meeting[0]["find_time"],
                                    "turns": meeting[0]["turns"],
                                    "sigma": meeting[0]["sigma"][best]}
-                                  if meeting else None)}
+                                  if meeting else None),
+            "longest_measured_under_target_time": (
+                {"find_time": longest_under["find_time"], "turns": longest_under["turns"],
+                 "sigma": longest_under["sigma"][best]} if longest_under else None),
+            "fit_turns": turns}
 
 
 def _targets(fig3, fig5, best, t16):
@@ -229,6 +250,13 @@ def analyse(labelled, gyro):
     fig5 = _fig5(merge_sweep(by["fig5"]))
     best = _best(fig3)
     t16 = _time_for_16(fig3, fig4, best, gyro)
+    diag = {label[5:]: {"offset_arcmin": rs[0]["offset"] / ARCMIN,
+                        "settings": rs[0]["settings"],
+                        "sigma": {n: _sigmas(rs, n) for n in ESTIMATOR_NAMES}}
+            for label, rs in by.items() if label.startswith("diag:")}
+    diag["east (the 200-s runs)"] = {"offset_arcmin": 0.0, "settings": {},
+                                     "sigma": {n: _sigmas(by["fig3"][:len(by["fig3"])], n)
+                                               for n in ESTIMATOR_NAMES}}
     headline = {
         "best_estimator": best,
         "best_sigma_200": fig3["all"][best],
@@ -237,10 +265,70 @@ def analyse(labelled, gyro):
         "find_time_for_16": t16,
         "paper_method_sigma_200": fig3["all"]["moving"],
     }
-    return {"fig3": fig3, "fig4": fig4, "fig5": fig5, "headline": headline,
-            "targets": _targets(fig3, fig5, best, t16["find_time"]), "paper": PAPER,
+    targets = _targets(fig3, fig5, best, t16["find_time"])
+    _why(targets, fig3=fig3, fig4=fig4, fig5=fig5, best=best, t16=t16, diag=diag)
+    return {"fig3": fig3, "fig4": fig4, "fig5": fig5, "headline": headline, "diagnostics": diag,
+            "targets": targets, "paper": PAPER,
             "gyro": {k: v for k, v in gyro.items()}}
 
 
 def config_dict(config):
     return asdict(config)
+
+
+def _why(targets, *, fig3, fig4, fig5, best, t16, diag):
+    """A note on each target from the numbers of this run (why it is met or missed)."""
+    b = fig3["all"][best]
+    lim = fig3["eq8"]["limit"]
+    unbiased = math.sqrt(max(b["sigma"] ** 2 - b["mean"] ** 2, 0.0))
+    d_east = diag.get("east, no lock-in", {}).get("sigma", {}).get(best)
+    d_off = diag.get("off east", {}).get("sigma", {}).get(best)
+    d_off0 = diag.get("off east, no lock-in", {}).get("sigma", {}).get(best)
+    off = diag.get("off east", {}).get("offset_arcmin")
+    notes = [
+        f"eq. 8 moving average at this find time: {fig3['eq8']['moving']:.1f}\"",
+        (f"68 % interval {b['low'] / lim:.2f}-{b['high'] / lim:.2f} x limit; the mean error "
+         f"{b['mean']:+.1f}\" (common to all estimators) is a bias, without it "
+         f"{unbiased / lim:.2f} x"
+         + (f"; with the lock-in of the table reversals off (rlg.lock_in = 0): "
+            f"{d_east['sigma']:.1f}\", mean {d_east['mean']:+.1f}\" "
+            f"({d_east['sigma'] / lim:.2f} x)" if d_east else "")),
+        None,
+        None,
+        None,
+        None,
+    ]
+    eight = sorted((p for p in fig4 if p["turns"] == 8), key=lambda p: p["find_time"])
+    lo = [p for p in eight if p["find_time"] < t16["find_time"]]
+    hi = [p for p in eight if p["find_time"] >= t16["find_time"]]
+    four = t16.get("longest_measured_under_target_time")
+    parts = [f"fitted on the 8-turn points, {t16['fit']['form']}"]
+    if lo and hi:
+        parts.append(f"whole 8-turn cycles give no find between {lo[-1]['find_time']:.0f} s "
+                     f"({lo[-1]['sigma'][best]['sigma']:.1f}\") and {hi[0]['find_time']:.0f} s "
+                     f"({hi[0]['sigma'][best]['sigma']:.1f}\")")
+    if four and four["turns"] != 8:
+        parts.append(f"reversing every {four['turns']} turns gives a {four['find_time']:.0f}-s "
+                     f"find, but at {four['sigma']['sigma']:.1f}\" (twice the reversals, each "
+                     "with its lock-in error)")
+    notes[2] = "; ".join(parts)
+    f = fig5["fits"][best]
+    spread = (f"residual RMS of the sweep {f['residual_rms'] * 60:.1f}\" against "
+              f"{b['sigma']:.1f}\" at east"
+              + (f"; {off:.0f}' off east the 200-s sigma is {d_off['sigma']:.1f}\" with the "
+                 f"lock-in and {d_off0['sigma']:.1f}\" without it"
+                 + (": off east the reversals' lock-in errors no longer cancel between the two "
+                    "positions" if d_off["sigma"] > 1.3 * d_off0["sigma"] else "")
+                 if d_off and d_off0 else ""))
+    notes[3] = (f"deviation {f['slope'] - 1.002:+.5f}'/find = "
+                f"{(f['slope'] - 1.002) / f['sigma_slope']:+.1f} sigma of the fit "
+                f"({f['sigma_slope'] / 1.002 * 100:.3f} %); " + spread)
+    notes[4] = (f"deviation {f['intercept'] + 60:+.3f}' = "
+                f"{(f['intercept'] + 60) / f['sigma_intercept']:+.1f} sigma of the fit")
+    fm = fig5["fits"]["moving"]
+    notes[5] = (f"slope {fm['slope'] / 1.002 * 100 - 100:+.3f} % "
+                f"({(fm['slope'] - 1.002) / fm['sigma_slope']:+.1f} sigma), intercept "
+                f"{fm['intercept'] + 60:+.3f}' ({(fm['intercept'] + 60) / fm['sigma_intercept']:+.1f}"
+                " sigma); paper: 1.002, -59.93")
+    for t, n in zip(targets, notes):
+        t["why"] = n

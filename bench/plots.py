@@ -90,7 +90,8 @@ def fig5(a, path):
         c, m = _STYLE[n]
         fit = f["fits"][n]
         ax.plot(x, fit["y"], marker=m, ms=3, color=c, ls="none",
-                label=f"{n}: Y = {fit['slope']:.5f} X {fit['intercept']:+.3f}")
+                label=f"{n}: Y = {fit['slope']:.5f} X {'-' if fit['intercept'] < 0 else '+'} "
+                      f"{abs(fit['intercept']):.3f}")
         ar.plot(x, np.array(fit["y"]) - (1.002 * x - 60), marker=m, ms=3, color=c, ls="none",
                 label=n)
     ax.plot(x, 1.002 * x - 60, "k-", lw=1, label="ideal: Y = 1.002 X - 60")

@@ -119,12 +119,16 @@ def _headline(a):
            f"quantization-free limit (eq. 8) {h['limit_200']:.1f}″: "
            f"**{h['best_over_limit']:.2f} × the limit**;",
            f"- find time for 16″ with {best}: **{t['find_time']:.0f} s** (fit of σ² = a/T + "
-           f"b/T² to all measured points; paper: 200 s with the moving average); eq. 8 says "
+           f"b/T² to the 8-turn points; paper: 200 s with the moving average); eq. 8 says "
            f"{t['eq8_limit']:.0f} s at the limit and {t['eq8_moving']:.0f} s for the moving "
            "average;"]
     if sm:
-        out.append(f"  shortest measured find at or under 16″: {sm['find_time']:.0f} s "
-                   f"({sm['turns']} turns each way), σ = {_s(sm['sigma'])};")
+        out.append(f"  shortest measured find at or under 16″ with 8 turns: "
+                   f"{sm['find_time']:.0f} s, σ = {_s(sm['sigma'])};")
+    lu = t.get("longest_measured_under_target_time")
+    if lu:
+        out.append(f"  longest measured find within 110 s: {lu['find_time']:.0f} s "
+                   f"({lu['turns']} turns each way), σ = {_s(lu['sigma'])};")
     out.append(f"- the paper's method (moving average) on the same data: "
                f"σ(200 s) = {_s(h['paper_method_sigma_200'])}.")
     return out + [""]
@@ -180,15 +184,31 @@ def _speed(r):
 
 
 def _targets(a):
-    out = ["## 5. Targets (issue 6)", "", "| target | value | met | missed by |",
-           "|---|---|---|---|"]
+    out = ["## 5. Targets (issue 6)", "", "| target | value | met | missed by | why / note |",
+           "|---|---|---|---|---|"]
     for t in a["targets"]:
         v = t["value"]
         vs = ", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}"
         by = t["by"]
         bys = ", ".join(f"{x:.3g}" for x in by) if isinstance(by, list) else f"{by:.3g}"
         out.append(f"| {t['name']} | {vs} {t['unit']} | {'yes' if t['met'] else '**no**'} | "
-                   f"{'' if t['met'] else bys} |")
+                   f"{'' if t['met'] else bys} | {t.get('why') or ''} |")
+    return out + [""]
+
+
+def _diag(a):
+    d = a.get("diagnostics") or {}
+    if not d:
+        return []
+    out = ["### 1d. Diagnostics: the lock-in at the table reversals", "",
+           "200-s finds on the same seeds as the first of 1a, at east and off east, with the "
+           "preset's lock-in and with `rlg.lock_in = 0`. σ (RMS error) and mean error:", "",
+           "| case | offset from east | runs | " + " | ".join(ESTIMATOR_NAMES) + " |",
+           "|---|---|---|" + "---|" * len(ESTIMATOR_NAMES)]
+    for name, v in sorted(d.items(), key=lambda kv: (kv[1]["offset_arcmin"], kv[0])):
+        out.append(f"| {name} | {v['offset_arcmin']:.0f}′ | {v['sigma']['moving']['runs']} | "
+                   + " | ".join(f"{_s(v['sigma'][n])}, mean {v['sigma'][n]['mean']:+.1f}\""
+                                for n in ESTIMATOR_NAMES) + " |")
     return out + [""]
 
 
@@ -197,7 +217,7 @@ def markdown(r):
     lines = ["# North finder — benchmark report", "", "Regenerate with `make bench` "
              "(docs/bench.md). Numbers in report.json; figures fig3–5.png beside this file.", ""]
     lines += _machine(r) + [""]
-    lines += _fig3(a) + _fig4(a) + _fig5(a) + _headline(a) + _gateware(r) + _speed(r)
+    lines += _fig3(a) + _fig4(a) + _fig5(a) + _diag(a) + _headline(a) + _gateware(r) + _speed(r)
     lines += _targets(a)
     if r.get("notes"):
         lines += ["## Notes", ""] + [f"- {n}" for n in r["notes"]] + [""]

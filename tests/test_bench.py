@@ -114,11 +114,16 @@ def test_plan_counts_and_distinct_seeds():
     c = paper.QUICK
     tasks = paper.plan(c)
     assert tasks[0][0] == "fig5" and tasks[0][1][0] == "sweep"
-    finds = [kw for _, (kind, kw) in tasks if kind == "fine_find"]
+    finds = [kw for label, (kind, kw) in tasks if kind == "fine_find"
+             and not label.startswith("diag:")]
     expected = c.runs_200 + c.runs_grid * len(c.grid_cycles) + c.runs_short_last \
         + c.runs_grid * (len(c.short_cycles) - 1)
     assert len(finds) == expected
     assert len({kw["seed"] for kw in finds}) == len(finds)
+    # the diagnostics repeat the first 200-s runs' seeds, in three cases
+    fig3 = [kw["seed"] for label, (_, kw) in tasks if label == "fig3"]
+    diag = [kw["seed"] for label, (_, kw) in tasks if label.startswith("diag:")]
+    assert len(diag) == 3 * c.runs_diag and set(diag) <= set(fig3)
     assert all(kw["samples"] % (2 * kw.get("settings", {}).get("table.turns", 8)) == 0
                for kw in finds)
 
