@@ -215,40 +215,43 @@ class Link:
             for _ in range(after[1] - before[1]):
                 self.trace("bad", "badly framed bytes (runt, oversize or bad escape)")
         out = []
-        for frame in frames:
-            if self.trace:
-                self.trace("rx", frame)
-            if frame.version != PROTOCOL_VERSION:
-                self.counts["bad_version"] += 1
-                if self._pending_tag is not None and frame.tag == self._pending_tag:
-                    raise ProtocolMismatch(f"the board answered in protocol version "
-                                           f"{frame.version}, this host speaks {PROTOCOL_VERSION}")
-                self._bad(f"frame of protocol version {frame.version}: {frame!r}")
-                continue
-            if frame.type is FrameType.RECORD:
-                if len(frame.body) != RECORD_BYTES:
-                    self.counts["bad_record"] += 1
-                    self._bad(f"RECORD of {len(frame.body)} bytes")
+        try:
+            for frame in frames:
+                if self.trace:
+                    self.trace("rx", frame)
+                if frame.version != PROTOCOL_VERSION:
+                    self.counts["bad_version"] += 1
+                    if self._pending_tag is not None and frame.tag == self._pending_tag:
+                        raise ProtocolMismatch(f"the board answered in protocol version "
+                                               f"{frame.version}, this host speaks "
+                                               f"{PROTOCOL_VERSION}")
+                    self._bad(f"frame of protocol version {frame.version}: {frame!r}")
                     continue
-                if self._stale_record(frame.body):
-                    continue
-                self._record_bytes += frame.body
-                self.counts["records"] += 1
-            elif frame.type is FrameType.FAULT:
-                if len(frame.body) != 4:
-                    self._bad(f"FAULT of {len(frame.body)} bytes")
+                if frame.type is FrameType.RECORD:
+                    if len(frame.body) != RECORD_BYTES:
+                        self.counts["bad_record"] += 1
+                        self._bad(f"RECORD of {len(frame.body)} bytes")
+                        continue
+                    if self._stale_record(frame.body):
+                        continue
+                    self._record_bytes += frame.body
+                    self.counts["records"] += 1
+                elif frame.type is FrameType.FAULT:
+                    if len(frame.body) != 4:
+                        self._bad(f"FAULT of {len(frame.body)} bytes")
+                        self.counts["unexpected"] += 1
+                        continue
+                    self.faults.append(struct.unpack("<I", frame.body)[0])
+                    self.counts["faults"] += 1
+                elif frame.tag == 0:
                     self.counts["unexpected"] += 1
-                    continue
-                self.faults.append(struct.unpack("<I", frame.body)[0])
-                self.counts["faults"] += 1
-            elif frame.tag == 0:
-                self.counts["unexpected"] += 1
-                self._bad(f"unexpected {frame!r}")
-            else:
-                out.append(frame)
-        if self._record_bytes:
-            self._records.append(decode_records(self._record_bytes))
-            self._record_bytes.clear()
+                    self._bad(f"unexpected {frame!r}")
+                else:
+                    out.append(frame)
+        finally:                # records before a fatal frame are kept even so
+            if self._record_bytes:
+                self._records.append(decode_records(self._record_bytes))
+                self._record_bytes.clear()
         return out
 
     _got_bytes = 0
