@@ -13,6 +13,7 @@ the gateware.
 
 Fault injection (tests, ``docs/faults.md``): :meth:`SimBoard.set_inputs` (e-stop and drive-fault
 input levels), :meth:`SimBoard.stall_table` (the bias motor stops without the sequencer knowing),
+:meth:`SimBoard.stall_platform` (steps go out, the platform stays),
 :meth:`SimBoard.reset` (the board restarts: gateware state back to its reset values), and
 ``bridge_buffer`` (a USB bridge that holds only so many bytes the host has not read; more are
 dropped, as a real bridge does when the host stops reading).
@@ -73,6 +74,13 @@ class SimBoard:
         m = self.model
         m._extend_schedule(m.tick)
         m.table.set_drive(m.tick, 0, m.seq.motor_dir)
+
+    def stall_platform(self):
+        """The platform motor stalls: step pulses go out, the platform (and its encoder) stays
+        (the emulator's ``plat_stall``). Needs the model's stepped moves (``fast_moves`` off)."""
+        if self.model.twin.fast_moves:
+            raise ValueError("stall_platform needs a twin with fast_moves=False")
+        self.model._platform_step = lambda tick, up: None
 
     def reset(self):
         """The board restarts (reset button, power glitch): a fresh instrument model of the same

@@ -285,10 +285,11 @@ def wire_bytes(seed, extra):
             ftype = rng.choice(list(FrameType))
             size = BODY.get(ftype)
             if size is None or rng.random() < 0.3:
-                size = rng.randrange(81)
+                size = rng.choice([0, 1, 2, 3, 7, 11, rng.randrange(81)])
             body = rng.randbytes(size) if rng.random() < 0.7 else bytes(size)
             version = rng.choice([PROTOCOL_VERSION] * 4 + [0, PROTOCOL_VERSION + 1])
-            parts.append(encode_frame(ftype, rng.randrange(256), body, version=version))
+            tag = rng.choice([0, 1, 1, 2, rng.randrange(256)])    # 1: the first request's
+            parts.append(encode_frame(ftype, tag, body, version=version))
         elif kind == "garbage":
             parts.append(rng.randbytes(rng.randrange(41)))
         else:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import sim.twin
-from hdl.motion import MotionState
+from hdl.motion import MotionState, MOT_CAUSE_FOLLOW
 from hdl.protocol import Deframer, FLAG, FrameType
 from hdl.record import decode_records
 from hdl.registers import FaultBit
@@ -169,6 +169,32 @@ def test_bias_motor_stall_is_a_mark_timeout(inject, tmp_path, capsys):
     last = read_datafile(out).records["t_mark"].astype(np.int64).max()
     assert (model.tick - last) / model.clock_hz < 10.0 + 2 * 0.25 * 16
     assert len(read_datafile(out).records) == len(records_in(dev.delivered))
+
+
+# --- a stalled platform --------------------------------------------------------------------
+
+def test_stalled_platform_is_a_following_error():
+    from host.board import open_board, PlatformProfile
+    dev = sim.twin.make_board("paper", seed=1, fast_moves=False)
+    b = open_board(device=dev)
+    try:
+        inst = procedures.Instrument.from_preset(dev.model.twin.preset)
+        p = inst.profile()
+        b.set_platform_profile(PlatformProfile(
+            v_max=p.v_max, v_approach=p.v_approach, accel=p.accel,
+            steps_per_count=p.steps_per_count, timeout=20.0, follow_steps=64))
+        b.bias_start()            # as in a find (with the table idle see docs/faults.md, open)
+        dev.stall_platform()
+        start = b.read_reg("PLAT_COUNT")
+        with pytest.raises(PlatformFault, match="PLAT_FAULT"):
+            b.move_platform(start + 20_000, timeout=30.0)
+        model = settle(dev)
+        assert model.motion.state == MotionState.FAULT
+        assert model.motion.fault_cause & MOT_CAUSE_FOLLOW and not model.motion.enable
+        assert b.read_reg("PLAT_COUNT") == start
+        assert 64 <= model.motion.steps_issued < 64 + 8           # stopped at the limit
+    finally:
+        b.close()
 
 
 # --- the board restarts ------------------------------------------------------------------
