@@ -92,6 +92,8 @@ class InstrumentModel:
 
     def command(self, bits):
         """COMMAND register bits, pulsed in cycle ``tick``."""
+        if self._vmove is not None and bits & Command.PLAT_STOP:
+            self._abort_fast_move()
         if self.twin.fast_moves and bits & Command.PLAT_GO and self._vmove is None \
                 and self.motion.state in (S.IDLE, S.DONE) and not self.motion.fault \
                 and not bits & Command.PLAT_STOP:
@@ -108,6 +110,8 @@ class InstrumentModel:
 
     def set_inputs(self, *, estop=None, plat_fault=None, bias_fault=None):
         """Levels of the e-stop and drive-fault inputs (fault injection), from cycle ``tick``."""
+        if self._vmove is not None and (estop or plat_fault):
+            self._abort_fast_move()
         if estop is not None:
             self.seq.levels["estop"] = int(estop)
             self.motion.set(estop=int(estop))
@@ -284,6 +288,27 @@ class InstrumentModel:
         m.state, m.enable, m.settled, m.dir = S.CRUISE, 1, 0, int(n > 0) ^ x["dir_invert"]
         m.steps_issued = abs(n) & 0xFFFF_FFFF
         self._vmove = (end, n)
+
+    def _abort_fast_move(self):
+        """Cuts a fast move short in cycle ``tick`` (e-stop, drive fault, stop): the step edges
+        not yet issued are taken back and the controller resumes its own stepping in a main-move
+        state, so the fault or stop acts on it as in the gateware."""
+        plat = self.plat
+        keep = bisect_right(plat._ticks, self.tick)
+        issued = keep - (len(plat._ticks) - abs(self._vmove[1]))
+        del plat._ticks[keep:], plat._pi[keep:]
+        plat.index_entries = [t for t in plat.index_entries if t <= self.tick + 1]
+        if self.twin.move_ends:
+            self.twin.move_ends[-1] = self.tick / self.clock_hz
+        self._vmove = None
+        self._pos_queue.clear()
+        self._plat_count = self._core_plat_count(self.tick)
+        m = self.motion
+        m.x["position"] = self._plat_count
+        m.steps_issued = max(0, issued) & 0xFFFF_FFFF
+        m.step_out = m.step_cnt = 0
+        m.remaining, m.n_acc = 0, 0
+        m._unsettled = 2
 
     def _end_fast_move(self):
         end, n = self._vmove

@@ -123,3 +123,26 @@ def test_platform_move_settles_at_target_and_records_flag_it():
     recs = np.concatenate([b.link.take_records(), b.collect(3)])
     still = recs[recs["plat_moving"] == 0]
     assert abs(int(still["plat_pos"][-1]) - target) <= 1
+
+
+def test_estop_cuts_a_fast_move_short():
+    """An e-stop in the middle of a (fast) platform move stops the platform where it is and the
+    controller reports the fault, as the gateware would."""
+    dev, b = _board(seed=6)
+    from host.procedures import Instrument
+    from hdl.registers import Command
+    inst = Instrument.from_preset(dev.model.twin.preset)
+    b.configure(bias_turns=8, bias_cpr=16384, mark_pos=0)
+    b.set_platform_profile(inst.profile())
+    b.write_reg("PLAT_TARGET", inst.plat_cpr // 2)
+    b.write_reg("PLAT_MOVE_STEPS", round(inst.plat_cpr // 2 * inst.steps_per_count))
+    b.command(Command.PLAT_GO)
+    dev.run_for(3 * 100_000_000)                  # 3 s into the 8-s move
+    dev.model.set_inputs(estop=1)
+    dev.run_for(1000)
+    where = b.read_reg("PLAT_COUNT")
+    assert 0 < where < inst.plat_cpr // 2 - 1000
+    st = b.platform_state()
+    assert st["fault"] and not st["moving"]
+    dev.run_for(5 * 100_000_000)
+    assert b.read_reg("PLAT_COUNT") == where
