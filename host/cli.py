@@ -360,7 +360,7 @@ def _validate(args):
     for name in ("file", "bitstream"):
         path = getattr(args, name, None)
         if path is not None and not os.path.isfile(path):
-            error(f"{path}: no such file")
+            error(f"{path}: is a folder, not a file" if os.path.isdir(path) else f"{path}: no such file")
 
 
 # --- dispatch ------------------------------------------------------------------------------

@@ -64,7 +64,8 @@ class Instrument:
         v_max = steps / (self.move_time - t_ramp)
         return PlatformProfile(v_max=v_max, v_approach=max(v_max / 50, 10.0),
                                accel=v_max / t_ramp, steps_per_count=self.steps_per_count,
-                               tolerance=1, settle=0.2, timeout=4 * self.move_time + 10)
+                               tolerance=1, settle=0.2, timeout=4 * self.move_time + 10,
+                               follow_steps=max(8, math.ceil(8 * self.steps_per_count)))
 
 
 class Session:
