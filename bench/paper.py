@@ -106,7 +106,8 @@ def plan(config):
 def _sigmas(runs, name):
     e = np.array([r["estimators"][name]["error"] for r in runs]) / ARCSEC
     s, lo, hi = rms_interval(e)
-    return {"sigma": s, "low": lo, "high": hi, "mean": float(e.mean()), "runs": int(e.size)}
+    return {"sigma": s, "low": lo, "high": hi, "mean": float(e.mean()), "runs": int(e.size),
+            "over_16": float(np.mean(np.abs(e) > TARGETS["sigma_target"]))}
 
 
 def _eq8(find_time, gyro):

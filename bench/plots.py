@@ -21,7 +21,7 @@ def _plt():
 def fig3(a, path):
     plt = _plt()
     f = a["fig3"]
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(7, 5.6))
     runs = np.arange(1, len(f["per_run"]) + 1)
     for n in ESTIMATOR_NAMES:
         c, m = _STYLE[n]
@@ -34,7 +34,7 @@ def fig3(a, path):
     ax.set_ylabel("azimuth error against truth, arcsec")
     ax.set_title("Ten 200-s finds on the twin (paper Fig. 3)")
     ax.set_xticks(runs)
-    ax.legend(fontsize=6.5, ncol=2)
+    ax.legend(fontsize=6.5, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.13))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

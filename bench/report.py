@@ -51,12 +51,18 @@ def _fig3(a):
                + " | ".join(_s(f["all"][n]) for n in ESTIMATOR_NAMES) + " |")
     out.append("| mean error, all runs | | " + " | ".join(f"{f['all'][n]['mean']:+.1f}\""
                                                       for n in ESTIMATOR_NAMES) + " |")
+    out.append("| runs with \\|error\\| > 16″, all runs | | "
+               + " | ".join(f"{100 * f['all'][n]['over_16']:.0f} %" for n in ESTIMATOR_NAMES)
+               + " |")
     out.append("| σ the estimator reports (ARW noise model) | | "
                + " | ".join(f"{f['sigma_model'][n]:.1f}\"" for n in ESTIMATOR_NAMES) + " |")
     e = f["eq8"]
     out += ["", f"Paper: moving average {a['paper']['moving_200s']}; ordinary average "
             f"{a['paper']['ordinary_200s']}. Eq. 8 at this find time: ordinary {e['ordinary']:.1f}\", "
             f"moving {e['moving']:.1f}\", quantization-free limit {e['limit']:.1f}\".",
+            "The paper's per-run figure is a σ computed from that run's data, so \"every run "
+            "better than 16″\" compares with the σ over runs here; single errors above 16″ "
+            "are expected in about a quarter of the runs at a σ of 13″.",
             "Per-run σ from the dwell's own scatter (`noise=None`, the paper's way of quoting a "
             "σ per run) is in report.json (`fig3.per_run[].sigma_data`); for whole counts it "
             "errs high (host.estimators documents why), so the figure shows the errors.",
