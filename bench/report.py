@@ -66,9 +66,7 @@ def _fig3(a):
             "Per-run σ from the dwell's own scatter (`noise=None`, the paper's way of quoting a "
             "σ per run) is in report.json (`fig3.per_run[].sigma_data`); for whole counts it "
             "errs high (host.estimators documents why), so the figure shows the errors.",
-            "Note: the interpolated estimator's *reported* σ uses the whole-count rounding "
-            "(1/12 count²) as its mark error, so it equals the ordinary average's; its "
-            "measured scatter is the one to read.", ""]
+            ""]
     return out
 
 
