@@ -294,10 +294,8 @@ class InstrumentModel:
         not yet issued are taken back and the controller resumes its own stepping in a main-move
         state, so the fault or stop acts on it as in the gateware."""
         plat = self.plat
-        keep = bisect_right(plat._ticks, self.tick)
-        issued = keep - (len(plat._ticks) - abs(self._vmove[1]))
-        del plat._ticks[keep:], plat._pi[keep:]
-        plat.index_entries = [t for t in plat.index_entries if t <= self.tick + 1]
+        removed = plat.truncate(self.tick)
+        issued = abs(self._vmove[1]) - removed
         if self.twin.move_ends:
             self.twin.move_ends[-1] = self.tick / self.clock_hz
         self._vmove = None

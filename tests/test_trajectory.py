@@ -226,3 +226,19 @@ def test_set_drive_and_rate_order():
     assert rlg.segments == 1
     with pytest.raises(ValueError):
         rlg.set_rate(4, 1)
+
+
+def test_platform_truncate_takes_back_later_steps():
+    """truncate() restores the state as if the later steps had never been added."""
+    from hdl.emulator import EmulatorParams
+    p = EmulatorParams(plat_step_inc=3 << 30, plat_cpr_log2=4, plat_index_pos=2, pi0=0)
+    a, b = PlatformTrajectory(p), PlatformTrajectory(p)
+    ticks = list(range(10, 400, 7))
+    ups = [1] * 40 + [0] * (len(ticks) - 40)
+    a.add_steps(ticks[:30], ups[:30])
+    a.add_steps(ticks[30:], ups[30:])
+    b.add_steps(ticks[:25], ups[:25])
+    assert a.truncate(ticks[24] + 3) == len(ticks) - 25
+    assert a.steps == b.steps == 25
+    assert a.index_entries == b.index_entries
+    assert all(a.pi(t) == b.pi(t) for t in range(0, 450))

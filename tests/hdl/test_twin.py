@@ -77,9 +77,10 @@ def test_twin_records_match_rtl(twin_log):
     assert state.table.changes == drive, (state.table.changes, drive)
     # the platform controller's step edges (closed on the core's count) at the RTL's cycles
     steps = [(t, d) for t, d, en in log["steps"] if en and t < P.END_TICK]
-    pis = [P.EMU_PARAMS.pi0] + state.plat._pi
+    step_ticks, step_pis = state.plat.step_list()
+    pis = [P.EMU_PARAMS.pi0] + step_pis
     ups = [int(b > a) for a, b in zip(pis, pis[1:])]
-    assert list(zip(state.plat._ticks, ups)) == steps
+    assert list(zip(step_ticks, ups)) == steps
     assert len(steps) > 100 and len({d for _, d in steps}) == 2
     # the accumulator's dwell (strobe timing, first sequence number, sums)
     for name, value in log["acc"].items():
