@@ -224,29 +224,12 @@ class InstrumentModel:
     # --- marks and records -----------------------------------------------------------------
 
     def _peek_mark(self, until):
-        """The cycle of the next mark latch if it comes before ``until``, else None; the same
-        search as :meth:`sim.fast_core.FastCore.next_mark` without taking the mark."""
-        fc, table = self.fast, self.table
-        lat = fc.lat["bias"]
-        if until <= fc._quiet() + lat:
-            return None
-        if not fc._started:
-            self._extend_schedule(fc._quiet() + 2)
-            fc._start(table, self.rlg, self.plat)
-        t_hi = until - lat + 1
-        if fc.index_tick is None and not fc._find_index(table, t_hi):
-            return None
-        d = table.params.bias_count
-        base = (fc.index_position + fc.mark_pos) * d
-        t = fc._t
-        while t < t_hi:
-            c = table.first_crossing(t, t_hi, base, fc.bias_cpr * d)
-            if c is None:
-                return None
-            t = c.tick + 1
-            if fc._bias.passes(c.value // d, c.tick):
-                return c.tick + lat
-        return None
+        """The cycle of the next mark latch if it comes before ``until``, else None (without
+        taking the mark: :meth:`sim.fast_core.FastCore.peek_cycle`)."""
+        fc = self.fast
+        if not fc._started and until > fc._quiet() + fc.lat["bias"]:
+            self._extend_schedule(fc._quiet() + 2)          # the start-up check reads the RLG
+        return fc.peek_cycle(self.table, self.rlg, self.plat, until=until)
 
     def _latch(self, t):
         self._extend_schedule(t + 1)

@@ -1,0 +1,169 @@
+"""A board opened for the procedures: what the host knows of the instrument (from the preset), the
+latitude, the data file the records go to as they arrive, and, under ``--sim``, the twin's truth."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .board import open_board, PlatformProfile
+from .errors import UsageError
+from .solvers import MAX_LATITUDE
+
+__all__ = ["Instrument", "Session", "open_session"]
+
+_TWO_PI = 2 * math.pi
+
+
+@dataclass(frozen=True)
+class Instrument:
+    """What the host must know of the instrument (from the preset; SI)."""
+    q: float                    #: RLG pulse equivalent, rad per count
+    rlg_cpr: float              #: nominal RLG counts per table revolution
+    bias_cpr: int               #: bias-encoder counts per revolution
+    turns: int                  #: revolutions per direction
+    plat_cpr: int               #: platform-encoder counts per revolution
+    steps_per_count: float      #: platform motor steps per encoder count
+    move_time: float            #: duration of a 180° platform move, s
+    samples: int                #: default samples per fine position
+    arw: float = 0.0            #: angle random walk from the gyro's description, rad/sqrt(s)
+
+    @classmethod
+    def from_preset(cls, preset):
+        r, t, p = preset.rlg, preset.table, preset.platform
+        return cls(q=r.pulse_equivalent, rlg_cpr=_TWO_PI / r.pulse_equivalent,
+                   bias_cpr=t.counts_per_rev, turns=t.turns, plat_cpr=p.counts_per_rev,
+                   steps_per_count=p.steps_per_rev / p.counts_per_rev,
+                   move_time=preset.procedure.platform_move_time,
+                   samples=preset.procedure.samples_per_position, arw=r.arw)
+
+    def profile(self):
+        """A platform profile that turns 180° in about ``move_time``: 1/8 of it ramping each way."""
+        steps = self.plat_cpr / 2 * self.steps_per_count
+        t_ramp = self.move_time / 8
+        v_max = steps / (self.move_time - t_ramp)
+        return PlatformProfile(v_max=v_max, v_approach=max(v_max / 50, 10.0),
+                               accel=v_max / t_ramp, steps_per_count=self.steps_per_count,
+                               tolerance=1, settle=0.2, timeout=4 * self.move_time + 10,
+                               follow_steps=max(8, math.ceil(8 * self.steps_per_count)))
+
+
+class Session:
+    """An open board with what the procedures need: instrument description, latitude, the data
+    file, the records received, and (under ``--sim``) the twin's truth."""
+
+    def __init__(self, board, instrument, *, latitude, truth=None, writer=None, progress=None):
+        self.board = board
+        self.inst = instrument
+        self.latitude = latitude
+        self.truth = truth
+        self.writer = writer
+        self.progress = progress
+        self.parts = []
+        self.phase = "start-up"
+
+    @property
+    def clock_hz(self):
+        return self.board.clock_hz
+
+    def take(self):
+        """Records queued by the link since the last call: saved first, then kept."""
+        recs = self.board.link.take_records()
+        if len(recs):
+            if self.writer is not None:
+                self.writer.write_records(recs)
+            self.parts.append(recs)
+        return recs
+
+    def records(self):
+        return np.concatenate(self.parts) if self.parts else np.zeros(0, self.board_dtype())
+
+    def board_dtype(self):
+        from hdl.record import RECORD_DTYPE
+        return RECORD_DTYPE
+
+    def event(self, kind, **fields):
+        if self.writer is not None:
+            self.take()
+            self.writer.event(kind, **fields)
+
+    def iter_records(self):
+        """Arrays of records as they arrive, each saved (data file) and kept before it is
+        yielded; LinkTimeout after 30 s of board time without one."""
+        for recs in self.board.iter_records(max_idle=30.0):
+            if len(recs):
+                if self.writer is not None:
+                    self.writer.write_records(recs)
+                self.parts.append(recs)
+                yield recs
+
+    def wait_records(self, count):
+        """Receive until ``count`` more records have arrived; returns them."""
+        got = []
+        n = 0
+        for recs in self.board.iter_records(max_idle=30.0):
+            if self.writer is not None and len(recs):
+                self.writer.write_records(recs)
+            self.parts.append(recs)
+            got.append(recs)
+            n += len(recs)
+            if n >= count:
+                break
+        got.append(self.take())
+        return np.concatenate(got)
+
+    def move_to(self, angle):
+        """Turn the platform to ``angle`` (rad); returns the settled encoder position."""
+        b = self.board
+        target = round((angle % _TWO_PI) / _TWO_PI * self.inst.plat_cpr)
+        here = b.read_reg("PLAT_COUNT")
+        half = self.inst.plat_cpr // 2
+        target = here + ((target - here + half) % self.inst.plat_cpr - half)
+        self.event("platform_move", target=target, start=here)
+        self.phase = f"the platform move to {math.degrees(angle % _TWO_PI):.3f}°"
+        pos = b.move_platform(target, timeout=4 * self.inst.move_time + 20)
+        self.take()
+        return pos
+
+
+def open_session(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
+                 out=None, command="find", progress=None):
+    """Open the board (real or ``--sim``) and the data file."""
+    from sim.preset import load_preset
+    truth = None
+    overrides = dict(settings or {})
+    if sim:
+        from sim.twin import make_board
+        dev = make_board(preset or "paper", seed=seed, overrides=overrides)
+        the_preset = dev.model.twin.preset
+        board = open_board(device=dev)
+        truth = {"true_azimuth": dev.model.twin.true_zero_azimuth(),
+                 "true_latitude": the_preset.site.latitude}
+        if latitude is None:
+            latitude = the_preset.site.latitude
+        latitude = _check_latitude(latitude)
+    else:
+        the_preset = load_preset(preset or "paper", overrides)
+        if latitude is None:
+            raise UsageError("a real board needs --latitude (the site's latitude)",
+                             hint="give it in degrees, e.g. --latitude 28.2 (north positive)")
+        latitude = _check_latitude(latitude)
+        board = open_board(device)
+    writer = None
+    if out is not None:
+        from .datafile import DataWriter
+        writer = DataWriter(out, command=command, preset=the_preset.to_dict(),
+                            board=board.status() if hasattr(board, "status") else None,
+                            latitude=latitude, metadata={"truth": truth} if truth else None)
+    inst = Instrument.from_preset(the_preset)
+    return Session(board, inst, latitude=latitude, truth=truth, writer=writer, progress=progress)
+
+
+def _check_latitude(latitude):
+    """UsageError unless ``latitude`` (rad) is a finite number within ±85°."""
+    if latitude is None or not math.isfinite(latitude) or abs(latitude) > MAX_LATITUDE:
+        deg = "?" if latitude is None or not math.isfinite(latitude) else f"{math.degrees(latitude):.3f}"
+        raise UsageError(f"latitude {deg}° is outside ±{math.degrees(MAX_LATITUDE):g}°: the "
+                         "horizontal Earth rate (cos latitude) is too small there to find north",
+                         hint="give the site's latitude with --latitude DEG")
+    return float(latitude)
