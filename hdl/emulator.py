@@ -29,7 +29,7 @@ from amaranth import Module, Signal, Mux, Cat, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .quadrature import channel_levels
+from sim.stimulus import channel_levels
 
 __all__ = ["EmulatorParams", "InstrumentEmulator", "ONE", "PLAT_ONE"]
 

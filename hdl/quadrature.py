@@ -13,19 +13,12 @@ from amaranth.lib.wiring import In, Out
 
 from .params import COUNT_WIDTH, ERROR_COUNTER_WIDTH
 
-__all__ = ["QuadratureDecoder", "DecoderEvents", "quadrature_phase", "channel_levels", "REF_PHASE"]
+__all__ = ["QuadratureDecoder", "DecoderEvents", "quadrature_phase", "REF_PHASE"]
 
 #: Gray-decoded state of the (A, B) channel pair: 0..3, increasing when counting up.
 def quadrature_phase(a, b):
     """Position within one quadrature cycle (0..3) of the levels ``a``, ``b``."""
     return ((b & 1) << 1) | ((a ^ b) & 1)
-
-def channel_levels(position):
-    """(A, B) levels at ``position`` counts (x4), the inverse of :func:`quadrature_phase`:
-    counting up, A leads B: (0,0) -> (1,0) -> (1,1) -> (0,1)."""
-    u = position % 4
-    return int(u in (1, 2)), int(u in (2, 3))
-
 
 #: Gray-decoded state on the count side of the reference edge: (A,B) = (1,0).
 REF_PHASE = 1

@@ -6,9 +6,13 @@ Everything here speaks the form the core model and the benches take: per pin, a 
 
 import numpy as np
 
-from hdl.quadrature import channel_levels      # the one definition, next to its inverse
-
 __all__ = ["channel_levels", "quadrature_edges", "normalize", "add_pulse", "add_jump", "merge_pins"]
+
+
+def channel_levels(position):
+    """(A, B) levels at ``position`` counts (x4): counting up, A leads B (see hdl.quadrature)."""
+    u = position % 4
+    return int(u in (1, 2)), int(u in (2, 3))
 
 
 def normalize(transitions):

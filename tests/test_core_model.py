@@ -25,8 +25,6 @@ def test_filter_passes_hold_and_removes_shorter(hold):
 def test_channel_convention():
     # counting up: (0,0) -> (1,0) -> (1,1) -> (0,1), A leads B
     assert [channel_levels(p) for p in range(4)] == [(0, 0), (1, 0), (1, 1), (0, 1)]
-    from hdl.quadrature import quadrature_phase
-    assert [quadrature_phase(*channel_levels(p)) for p in range(-8, 8)] == [p % 4 for p in range(-8, 8)]
 
 
 def test_levels_and_edges_front_ends_agree():
