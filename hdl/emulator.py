@@ -8,7 +8,10 @@ same state in closed form. Conventions (the same for every input):
   what the registers and pins show during cycle ``t``. The state at tick 0 is the reset state.
 - Table: ``theta[t+1] = theta[t] + omega[t]``; ``omega[t+1] = omega[t] + clip(target[t] -
   omega[t], -alpha, +alpha)`` with ``target[t]`` = ``+omega_max`` / ``-omega_max`` / 0 from
-  ``bias_en``, ``bias_dir`` at tick ``t``.
+  ``bias_en``, ``bias_dir`` at tick ``t``. With a servo-ripple table ``ripple`` (``2**k``
+  per-sector offsets, 2^-64 rev per tick) the target while enabled is ``+/-omega_max +
+  ripple[sector(theta[t])]``, the sector being the top ``k`` bits of theta's fraction; omega then
+  follows each sector's step at the same ``alpha`` (no ripple: exactly the table without it).
 - RLG: ``rho[t+1] = rho[t] + omega[t] * rlg_cpr + rlg_rate[t]``, i.e. ``rho = theta * rlg_cpr +
   phi`` with ``phi[t+1] = phi[t] + rlg_rate[t]``. Position ``2 * (rho >> 65) + (rho mod 2**65 >=
   2**64 + quad_skew)`` (every odd count boundary shifted by ``quad_skew``).
@@ -19,7 +22,8 @@ same state in closed form. Conventions (the same for every input):
   state at tick ``t``; the observation outputs are the state registers themselves.
 
 No wide multiplier: ``omega * rlg_cpr`` is kept in its own register, stepped by the constant
-``alpha * rlg_cpr`` or loaded with the constant ``target * rlg_cpr`` when omega reaches its target.
+``alpha * rlg_cpr`` or loaded with ``target * rlg_cpr`` (constants, per sector with ripple) when
+omega reaches its target.
 Registers wrap (theta, rho, pi): the pins depend only on the low bits that survive.
 """
 
@@ -76,6 +80,11 @@ class EmulatorParams:
     pi_int_bits: int = 32
     #: Width of the rlg_rate input (signed), bits.
     rate_width: int = 64
+    #: Servo ripple: offsets of the table's target velocity per sector of the table angle,
+    #: 2^-64 rev per tick, added in both directions while enabled; sector ``s`` of ``2**k`` is
+    #: the top ``k`` bits of theta's fraction. Empty (default) = no ripple. Length a power of
+    #: two 2..4096, every ``|offset| < omega_max``.
+    ripple: tuple = ()
 
     def __post_init__(self):
         if not 2 <= self.bias_cpr_log2 <= 32 or not 2 <= self.plat_cpr_log2 <= 32:
@@ -96,8 +105,32 @@ class EmulatorParams:
             raise ValueError("register widths too small")
         if self.plat_cpr_log2 > self.pi_int_bits:
             raise ValueError("pi_int_bits must cover plat_cpr_log2")
+        object.__setattr__(self, "ripple", tuple(int(x) for x in self.ripple))
+        n = len(self.ripple)
+        if n and not (2 <= n <= 4096 and n & (n - 1) == 0):
+            raise ValueError("ripple must have a power-of-two length, 2..4096")
+        if any(abs(x) >= self.omega_max for x in self.ripple):
+            raise ValueError("every ripple offset must be below omega_max in magnitude")
 
     # --- derived quantities ----------------------------------------------------------------
+    @property
+    def ripple_log2(self):
+        """log2 of the number of ripple sectors (0 without ripple)."""
+        return max(0, len(self.ripple).bit_length() - 1)
+
+    def sector(self, theta):
+        """Ripple sector of table angle ``theta`` (0 without ripple)."""
+        k = self.ripple_log2
+        return (theta >> (64 - k)) & ((1 << k) - 1) if k else 0
+
+    def target(self, en, direction, theta):
+        """Table target velocity (2^-64 rev per tick) for the drive ``en``, ``direction`` at
+        table angle ``theta``."""
+        if not en:
+            return 0
+        v = self.omega_max if direction else -self.omega_max
+        return v + self.ripple[self.sector(theta)] if self.ripple else v
+
     @property
     def bias_count(self):
         """One bias-encoder count, 2^-64 rev."""
@@ -205,7 +238,8 @@ class InstrumentEmulator(wiring.Component):
         w_pi = 32 + p.pi_int_bits
         w_max = p.omega_max * p.rlg_cpr
         w_acc = p.alpha * p.rlg_cpr
-        w_width = max(w_max, w_acc).bit_length() + 2
+        r_max = max((abs(x) for x in p.ripple), default=0)
+        w_width = max(w_max + r_max * p.rlg_cpr, w_acc).bit_length() + 2
 
         theta = Signal(signed(w_theta), init=_wrap(p.theta0, w_theta))
         omega = Signal(signed(64))
@@ -218,9 +252,20 @@ class InstrumentEmulator(wiring.Component):
         target = Signal(signed(64))
         w_target = Signal(signed(w_width))
         diff = Signal(signed(66))
+        run = Mux(self.bias_dir, p.omega_max, -p.omega_max)
+        w_run = Mux(self.bias_dir, w_max, -w_max)
+        if p.ripple:
+            # servo ripple: the offset of theta's sector, and that offset times rlg_cpr
+            r_off = Signal(signed(64))
+            w_off = Signal(signed(w_width))
+            with m.Switch(theta[64 - p.ripple_log2:64]):
+                for sector, off in enumerate(p.ripple):
+                    with m.Case(sector):
+                        m.d.comb += [r_off.eq(off), w_off.eq(off * p.rlg_cpr)]
+            run, w_run = run + r_off, w_run + w_off
         m.d.comb += [
-            target.eq(Mux(self.bias_en, Mux(self.bias_dir, p.omega_max, -p.omega_max), 0)),
-            w_target.eq(Mux(self.bias_en, Mux(self.bias_dir, w_max, -w_max), 0)),
+            target.eq(Mux(self.bias_en, run, 0)),
+            w_target.eq(Mux(self.bias_en, w_run, 0)),
             diff.eq(target - omega),
         ]
         with m.If(diff > p.alpha):

@@ -74,6 +74,22 @@ def _reach(x0, v0, a, lo, hi, bound, up):
     return hi
 
 
+def _first_boundary(x0, v0, a, n_end, period):
+    """Smallest ``n`` in ``1..n_end`` at which ``x(n)`` (``x0 + n*v0 + a*n*(n-1)/2``) lies in
+    another cell ``[j*period, (j+1)*period)`` than ``x(n - 1)``, or None."""
+    for na, nb, up in _split(v0, a, 0, n_end):
+        xa, xb = _val(x0, v0, a, na), _val(x0, v0, a, nb)
+        if up:
+            bound = (xa // period + 1) * period
+            if bound <= xb:
+                return _reach(x0, v0, a, na, nb, bound, True)
+        else:
+            bound = (xa // period) * period
+            if bound > xb:
+                return _reach(x0, v0, a, na, nb, bound, False)
+    return None
+
+
 class Crossing(tuple):
     """``(tick, up, value)``: at ``tick`` the value passed boundary ``value`` (from ``tick - 1``),
     upwards (``x[tick-1] < value <= x[tick]``) or downwards (``x[tick-1] >= value > x[tick]``)."""
@@ -152,7 +168,12 @@ class _AffineRate:
 class TableTrajectory(_AffineRate):
     """Bias-table angle ``theta`` (2^-64 rev) and velocity ``omega`` (2^-64 rev/tick) under the
     drive changes given by :meth:`set_drive`; the emulator parameters are ``params``
-    (:class:`hdl.emulator.EmulatorParams`)."""
+    (:class:`hdl.emulator.EmulatorParams`).
+
+    Without servo ripple a drive change gives at most two segments (ramp, then constant). With
+    ripple (``params.ripple``) the target changes at every sector boundary the angle crosses
+    while the drive is on, so segments are planned lazily, one sector crossing or ramp end at a
+    time, as far as a query needs; a drive change discards the plan from its tick on."""
 
     def __init__(self, params):
         self.params = params
@@ -164,8 +185,15 @@ class TableTrajectory(_AffineRate):
         self.drive = (0, 0)
         #: Every drive change given, ``(tick, en, dir)``, in order.
         self.changes = []
+        #: Ticks at which the drive changed or its nominal ramp ends (the ripple-free
+        #: segment starts; with ripple the ramp's true end differs by at most
+        #: ``max|ripple| / alpha`` ticks): where a physics step should break.
+        self.knots = [0]
+        self._ripple = any(params.ripple)
+        self._pending = None            # (tick, theta, omega) where the plan stops (ripple)
 
     def target(self, en, direction):
+        """Nominal target velocity of the drive (ripple-free)."""
         return (self.params.omega_max if direction else -self.params.omega_max) if en else 0
 
     def set_drive(self, tick, en, direction):
@@ -173,20 +201,28 @@ class TableTrajectory(_AffineRate):
         increasing order; a later call for the same tick replaces the earlier)."""
         if tick < self._last_drive:
             raise ValueError(f"drive change at {tick} before the last one ({self._last_drive})")
+        theta, omega = self.theta(tick), self.omega(tick)      # (planned with the old drive)
         self._last_drive = tick
         self.drive = (int(bool(en)), int(bool(direction)))
         self.changes.append((tick, *self.drive))
         target = self.target(en, direction)
-        theta, omega = self.theta(tick), self.omega(tick)
         i = bisect_left(self._ts, tick)
         del self._ts[i:], self._x0[i:], self._v0[i:], self._a[i:]
         d = target - omega
+        alpha = self.params.alpha
+        n = -(-abs(d) // alpha)              # ticks until omega reaches the nominal target
+        del self.knots[bisect_left(self.knots, tick):]
+        self.knots.append(tick)
+        if n:
+            self.knots.append(tick + n)
+        if self._ripple and en:
+            self._pending = (tick, theta, omega)
+            return
+        self._pending = None
         if d == 0:
             self._append(tick, theta, omega, 0)
             return
-        alpha = self.params.alpha
         sign = 1 if d > 0 else -1
-        n = -(-abs(d) // alpha)              # ticks until omega reaches the target
         self._append(tick, theta, omega, sign * alpha)
         self._append(tick + n, _val(theta, omega, sign * alpha, n), target, 0)
 
@@ -196,9 +232,39 @@ class TableTrajectory(_AffineRate):
         self._v0.append(v0)
         self._a.append(a)
 
+    def _plan(self, t):
+        """Plans the rippled motion until a segment starts after tick ``t``."""
+        p = self.params
+        period = ONE >> p.ripple_log2
+        en, direction = self.drive
+        while self._pending is not None and self._pending[0] <= t:
+            t0, theta, omega = self._pending
+            target = p.target(en, direction, theta)
+            if omega == target:            # constant until the next sector boundary
+                if omega > 0:
+                    n = -(-(((theta // period) + 1) * period - theta) // omega)
+                else:
+                    n = (theta - (theta // period) * period) // -omega + 1
+                self._append(t0, theta, omega, 0)
+                self._pending = (t0 + n, theta + n * omega, omega)
+                continue
+            a = p.alpha if target > omega else -p.alpha
+            n_end = -(-abs(target - omega) // p.alpha)
+            n = _first_boundary(theta, omega, a, n_end, period)
+            self._append(t0, theta, omega, a)
+            if n is None or n == n_end:
+                self._pending = (t0 + n_end, _val(theta, omega, a, n_end), target)
+            else:
+                self._pending = (t0 + n, _val(theta, omega, a, n), omega + a * n)
+
     def segment(self, t):
+        if self._pending is not None:
+            self._plan(t)
         i = bisect_right(self._ts, t) - 1
-        tb = self._ts[i + 1] if i + 1 < len(self._ts) else None
+        if i + 1 < len(self._ts):
+            tb = self._ts[i + 1]
+        else:
+            tb = None if self._pending is None else self._pending[0]
         return self._ts[i], tb, self._x0[i], self._v0[i], self._a[i]
 
     def theta(self, t):

@@ -1,4 +1,5 @@
-"""sim.trajectory against brute-force stepping of the docs/twin.md §1 recurrences, tick by tick."""
+"""sim.trajectory against brute-force stepping of the docs/twin.md §1 recurrences, tick by tick,
+with and without the servo-ripple table."""
 
 import random
 
@@ -11,9 +12,18 @@ from sim.trajectory import TableTrajectory, RlgTrajectory, PlatformTrajectory
 N = 2500
 
 
-def random_params(rng, **kw):
+def random_ripple(rng, omega_max):
+    """A servo-ripple table: 2..32 sectors, offsets up to 60 % of omega_max, some repeated."""
+    n = 1 << rng.randint(1, 5)
+    lim = omega_max * 3 // 5
+    return tuple(rng.choice([rng.randint(-lim, lim), rng.randint(-99, 99), 0]) for _ in range(n))
+
+
+def random_params(rng, *, ripple=False, **kw):
     k = rng.randint(2, 6)
     omega_max = (ONE >> k) // rng.randint(3, 9)
+    if ripple:                  # (its own generator: the same scenario as without ripple)
+        kw.setdefault("ripple", random_ripple(random.Random(omega_max), omega_max))
     # at most about half an RLG count per tick from the table (the searches' tests assume
     # at most one boundary per tick)
     base = dict(
@@ -38,7 +48,8 @@ def random_drive(rng, n, changes):
 
 
 def brute_table(p, drive, n):
-    """theta[0..n], omega[0..n] by the recurrence."""
+    """theta[0..n], omega[0..n] by the recurrence (the ripple offset of sector ``floor(theta *
+    sectors / 2**64) mod sectors`` added to the target while enabled)."""
     theta, omega = [p.theta0], [0]
     en = d = 0
     changes = {}
@@ -48,6 +59,9 @@ def brute_table(p, drive, n):
         if t in changes:
             en, d = changes[t]
         target = (p.omega_max if d else -p.omega_max) if en else 0
+        if en and p.ripple:
+            sectors = len(p.ripple)
+            target += p.ripple[(theta[-1] * sectors // ONE) % sectors]
         w = omega[-1]
         theta.append(theta[-1] + w)
         omega.append(w + max(-p.alpha, min(p.alpha, target - w)))
@@ -73,9 +87,9 @@ def rlg_position_by_boundaries(p, rho):
     return n
 
 
-def make(seed, *, drive_changes=8, rate_changes=40):
+def make(seed, *, drive_changes=8, rate_changes=40, ripple=False):
     rng = random.Random(seed)
-    p = random_params(rng)
+    p = random_params(rng, ripple=ripple)
     drive = random_drive(rng, N, drive_changes)
     table = TableTrajectory(p)
     for t, e, d in drive:
@@ -91,9 +105,10 @@ def make(seed, *, drive_changes=8, rate_changes=40):
     return rng, p, table, rlg, theta, omega, rho, phi
 
 
+@pytest.mark.parametrize("ripple", [False, True])
 @pytest.mark.parametrize("seed", range(6))
-def test_table_and_rlg_every_tick(seed):
-    _, p, table, rlg, theta, omega, rho, phi = make(seed)
+def test_table_and_rlg_every_tick(seed, ripple):
+    _, p, table, rlg, theta, omega, rho, phi = make(seed, ripple=ripple)
     k = p.bias_cpr_log2
     for t in range(N):
         assert table.theta(t) == theta[t], t
@@ -108,6 +123,28 @@ def test_table_and_rlg_every_tick(seed):
         assert table.pins(t) == (*channel_levels(bpos), int(bpos % (1 << k) == p.bias_index_pos))
     # the scenario had reversals, stops and both table directions
     assert min(omega) < 0 < max(omega) or p.omega_max == 0
+    if ripple:                  # ... and the ripple changed the cruise speed
+        assert len({w for w in omega if abs(w) > p.omega_max // 3}) > 4
+
+
+def test_ripple_queries_out_of_order():
+    """The lazily planned ripple segments do not depend on the order of the queries."""
+    rng = random.Random(77)
+    p = random_params(rng, ripple=True)
+    drive = [(5, True, True), (900, True, False), (1700, False, False), (2000, True, True)]
+    theta, omega = brute_table(p, drive, N + 1)
+    table = TableTrajectory(p)
+    for t, e, d in drive:
+        table.set_drive(t, e, d)
+    ticks = list(range(N))
+    rng.shuffle(ticks)
+    for t in ticks:
+        assert (table.theta(t), table.omega(t)) == (theta[t], omega[t]), t
+    table = TableTrajectory(p)              # queries far ahead between drive changes
+    for t, e, d in drive:
+        table.theta(N)
+        table.set_drive(t, e, d)
+    assert [table.theta(t) for t in range(N)] == theta[:N]
 
 
 def brute_crossings(xs, base, period, t0, t1):
@@ -124,9 +161,10 @@ def brute_crossings(xs, base, period, t0, t1):
     return out
 
 
+@pytest.mark.parametrize("ripple", [False, True])
 @pytest.mark.parametrize("seed", range(6))
-def test_crossing_searches(seed):
-    rng, p, table, rlg, theta, omega, rho, phi = make(seed + 100)
+def test_crossing_searches(seed, ripple):
+    rng, p, table, rlg, theta, omega, rho, phi = make(seed + 100, ripple=ripple)
     cases = [(table, theta, ONE >> p.bias_cpr_log2), (rlg, rho, ONE)]
     checked = 0
     for obj, xs, unit in cases:
@@ -144,9 +182,10 @@ def test_crossing_searches(seed):
     assert checked > 100
 
 
+@pytest.mark.parametrize("ripple", [False, True])
 @pytest.mark.parametrize("seed", range(4))
-def test_named_searches(seed):
-    rng, p, table, rlg, theta, omega, rho, phi = make(seed + 200)
+def test_named_searches(seed, ripple):
+    rng, p, table, rlg, theta, omega, rho, phi = make(seed + 200, ripple=ripple)
     k = p.bias_cpr_log2
     bpos = [x * (1 << k) // ONE for x in theta]
     rpos = [rlg_position_by_boundaries(p, x) for x in rho]

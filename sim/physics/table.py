@@ -6,6 +6,13 @@ reverses at the mark with constant deceleration ``accel`` (it overshoots the mar
 ``turns`` revolutions back, reverses again, and so on. Angles in rad from the mark, time in s.
 The encoder reads ``floor(angle * counts_per_rev / 2 pi)`` (angle from the encoder's zero), its
 index is high while that position modulo ``counts_per_rev`` equals ``index_pos``.
+
+Servo ripple: the table rate is ``nominal + ripple_amplitude * sin(ripple_harmonic * angle +
+ripple_phase)`` (angle from the encoder's zero, the same additive term in both directions; none
+while the table is stopped). The twin applies it piecewise constant over ``ripple_sectors`` equal
+sectors of the table angle, each sector's value the sector's mean of the sinusoid
+(:func:`ripple_sector_rates`), so the time to cross each sector matches the smooth ripple's to
+first order in the amplitude.
 """
 
 import math
@@ -14,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["TableParams", "reversal_angle", "reversal_rate", "profile", "ripple_rate",
-           "encoder_position", "index_high"]
+           "ripple_sector_rates", "encoder_position", "index_high"]
 
 _DEG = math.pi / 180.0
 
@@ -42,6 +49,9 @@ class TableParams:
     ripple_harmonic: int = _f(1, "1")
     #: Servo ripple: phase at the encoder's zero, rad.
     ripple_phase: float = _f(0.0, "deg")
+    #: Servo ripple: sectors per revolution of its piecewise-constant model (a power of two,
+    #: 4..4096, at least 4 per ripple period).
+    ripple_sectors: int = _f(64, "1")
 
     def __post_init__(self):
         if not (self.rate > 0 and self.accel > 0):
@@ -52,6 +62,12 @@ class TableParams:
             raise ValueError("index_pos must be within one revolution of counts")
         if not 0 <= self.ripple_amplitude < self.rate:
             raise ValueError("ripple_amplitude must be in [0, rate)")
+        n = self.ripple_sectors
+        if not (4 <= n <= 4096 and n & (n - 1) == 0):
+            raise ValueError("ripple_sectors must be a power of two, 4..4096")
+        if 4 * self.ripple_harmonic > n:
+            raise ValueError("ripple_sectors must be at least 4 per ripple period "
+                             "(4 * ripple_harmonic)")
 
     @property
     def counts_per_rev(self):
@@ -118,6 +134,16 @@ def ripple_rate(angle, params):
     """Servo rate ripple (rad/s) at table angle ``angle`` (rad from the encoder's zero)."""
     return params.ripple_amplitude * np.sin(params.ripple_harmonic * np.asarray(angle, dtype=float)
                                             + params.ripple_phase)
+
+
+def ripple_sector_rates(params):
+    """Mean servo ripple (rad/s) over each of the ``ripple_sectors`` equal sectors of the table
+    angle, sector ``s`` spanning ``[s, s + 1) * 2 pi / ripple_sectors`` from the encoder's zero:
+    ``A (cos(h a + phi) - cos(h b + phi)) / (h (b - a))``."""
+    n, h = params.ripple_sectors, params.ripple_harmonic
+    edges = 2.0 * math.pi * np.arange(n + 1) / n
+    c = np.cos(h * edges + params.ripple_phase)
+    return params.ripple_amplitude * (c[:-1] - c[1:]) / (h * (edges[1] - edges[0]))
 
 
 def encoder_position(angle, params):

@@ -1,5 +1,8 @@
 """Parameters of the instrument emulator's bench (tb_emulator.py), for runner and bench."""
 
+import dataclasses
+import math
+
 from hdl.emulator import EmulatorParams, ONE
 
 #: A scaled instrument: 64 bias counts per revolution at 8 ticks per count and a 64-tick
@@ -23,6 +26,12 @@ EMU_PARAMS = EmulatorParams(
     rho_int_bits=2,
     pi_int_bits=5,
 )
+
+#: The same with a servo-ripple table: 8 sectors of 8 bias counts, a sinusoid of 25 % of
+#: omega_max (each sector step takes about 12 ticks at alpha), one sector's offset odd.
+EMU_RIPPLE_PARAMS = dataclasses.replace(EMU_PARAMS, ripple=tuple(
+    round(0.25 * EMU_PARAMS.omega_max * math.sin(2 * math.pi * (s + 0.5) / 8 + 0.7)) | (s == 5)
+    for s in range(8)))
 
 #: Bench length, ticks, and the seed of its random stimulus.
 TICKS = 100_000

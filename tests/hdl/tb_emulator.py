@@ -1,5 +1,6 @@
 """Cocotb bench of the instrument emulator: random drive, rate and step inputs; every pin change
-and sampled state against the closed-form trajectories of sim.trajectory, tick for tick."""
+and sampled state against the closed-form trajectories of sim.trajectory, tick for tick (with the
+servo-ripple table of the bench's parameters, if it has one)."""
 
 import random
 
@@ -161,6 +162,12 @@ async def pins_follow_trajectories(dut):
         assert (rpos - rlg.position(tick)) % mods[1] == 0, tick
         assert (ppos - plat.position(tick)) % mods[2] == 0, tick
     omegas = {table.omega(t) for t, *_ in samples}
-    assert max(omegas) == PARAMS.omega_max and min(omegas) == -PARAMS.omega_max
+    if PARAMS.ripple:
+        # cruising at rippled speeds: +/-omega_max plus several sectors' offsets, both ways
+        cruise = {d * PARAMS.omega_max + r for d in (1, -1) for r in PARAMS.ripple}
+        assert len(omegas & cruise) > 6, sorted(omegas & cruise)
+        assert max(omegas) > PARAMS.omega_max and min(omegas) < -PARAMS.omega_max
+    else:
+        assert max(omegas) == PARAMS.omega_max and min(omegas) == -PARAMS.omega_max
     assert len(omegas) > 20                 # sampled during accelerations too
     dut._log.info("pin changes: %s", {n: len(expect[n]) for n in PINS})

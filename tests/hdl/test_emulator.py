@@ -1,4 +1,5 @@
-"""Runs the instrument emulator's cocotb bench (tb_emulator.py) under Verilator."""
+"""Runs the instrument emulator's cocotb bench (tb_emulator.py) under Verilator, without and with
+a servo-ripple table."""
 
 import dataclasses
 
@@ -6,15 +7,18 @@ import pytest
 
 from hdl.emulator import InstrumentEmulator
 from runner import Bench, cocotb_tests
-from emulator_params import EMU_PARAMS
+from emulator_params import EMU_PARAMS, EMU_RIPPLE_PARAMS
 
 pytestmark = pytest.mark.cocotb
 
+_VARIANTS = {"instrument_emulator": EMU_PARAMS, "instrument_emulator_ripple": EMU_RIPPLE_PARAMS}
 
-@pytest.fixture(scope="module")
-def emulator_bench():
-    return Bench("instrument_emulator", InstrumentEmulator(params=EMU_PARAMS),
-                 config={"params": dataclasses.asdict(EMU_PARAMS)})
+
+@pytest.fixture(scope="module", params=sorted(_VARIANTS))
+def emulator_bench(request):
+    params = _VARIANTS[request.param]
+    return Bench(request.param, InstrumentEmulator(params=params),
+                 config={"params": dataclasses.asdict(params)})
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_emulator"))
