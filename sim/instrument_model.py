@@ -332,7 +332,7 @@ class InstrumentModel:
             return
         step = tw.physics_ticks
         grid = np.arange((start // step + 1) * step, to, step, dtype=np.int64)
-        ts = self.table._ts
+        ts = self.table.knots             # drive changes and nominal ramp ends
         lo = bisect_right(ts, start)
         hi = bisect_left(ts, to)
         bounds = np.union1d(grid, np.array(ts[lo:hi], dtype=np.int64))

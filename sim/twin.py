@@ -19,11 +19,12 @@ from hdl.registers import REGISTERS, BoardFlag
 from .fast_core import FastCore
 from .physics.platform import PlatformModel
 from .physics.rlg import RlgModel
+from .physics.table import ripple_sector_rates
 from .preset import load_preset
 from .trajectory import TableTrajectory, RlgTrajectory, PlatformTrajectory
 
 __all__ = ["TwinSetup", "RateSchedule", "build_setup", "replay_setup", "make_board",
-           "board_from_options", "SIM_BUILD_HASH"]
+           "board_from_options", "ripple_offsets", "SIM_BUILD_HASH"]
 
 #: BUILD_HASH the simulated board reports ("twin" in ASCII, then zeros).
 SIM_BUILD_HASH = 0x6E_69_77_74
@@ -34,6 +35,17 @@ def _log2_exact(n, what):
     if n < 1 or 1 << k != n:
         raise ValueError(f"{what} must be a power of two, not {n}")
     return k
+
+
+def ripple_offsets(table, *, clock_hz):
+    """The emulator's servo-ripple table (:attr:`hdl.emulator.EmulatorParams.ripple`, 2^-64 rev
+    per tick per sector) of :class:`sim.physics.table.TableParams` ``table`` at ``clock_hz``:
+    each sector's mean ripple (:func:`sim.physics.table.ripple_sector_rates`); empty when the
+    amplitude is 0."""
+    if table.ripple_amplitude == 0:
+        return ()
+    scale = ONE / (2 * math.pi * clock_hz)
+    return tuple(round(float(r) * scale) for r in ripple_sector_rates(table))
 
 
 class RateSchedule:
@@ -124,6 +136,7 @@ def build_setup(preset="paper", *, seed=None, overrides=None, fast_moves=True):
         theta0=int(rng.integers(0, 1 << 62)) << 2,
         phi0=0,
         pi0=PLAT_ONE // 2,
+        ripple=ripple_offsets(tb, clock_hz=clock),
     )
     ident = {
         "MAGIC": REGISTERS["MAGIC"].reset, "PROTOCOL_VERSION": PROTOCOL_VERSION,
