@@ -7,12 +7,14 @@ rate error of an average over a dwell of ``t`` seconds is
 ``sigma_g^2 = Rw^2/t + Q^2/t^2``, Rw the angle random walk the physics puts in
 (find_rtl_params.ARW) and ``Q = sqrt(2/12) * q``: the dwell's rate is the input angle between
 its first and last mark over ``t``, each mark rounded to a whole count (uniform, 1/12 count^2;
-the readout's quadrature skew of 0.1 count changes that by under 1 %). The bias cancels. Eq. 6
+the readout's quadrature skew of 0.1 count, counts alternately 1.1 and 0.9 wide, raises that by
+3 %). The bias cancels. Eq. 6
 then gives ``sigma = sqrt(sigma_g1^2 + sigma_g2^2) / (2*Omega_h)``. ``t`` is the position's
 whole bias cycles times the cycle's duration measured on the RTL records (the median time
 between marks one cycle apart). This is the ordinary average's sigma; the moving average
 (the find's default) has a smaller quantization term and, with its trapezoidal weights over
-12 samples (M = 4), a random-walk term at most 8 % larger, so 4 sigma bounds its error too.
+12 samples (M = 4 or 5), a random-walk term at most 10 % larger (sum of squared weights 124/1296
+or 160/1600 against 1/12), so 4 sigma bounds its error too.
 """
 
 import json

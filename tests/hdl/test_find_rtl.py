@@ -41,9 +41,9 @@ def test_find_azimuth_within_sigma(find_log, checked):
     assert res["board_info"] == {"clock_hz": P.CLOCK_HZ, "rtl": True}
     assert res["true_azimuth"] == P.TRUE_AZIMUTH
     assert abs(s["error"]) < 4 * s["sigma"], s
-    # the host's own sigma (the moving average under its noise model) is the reference's
-    # random-walk part or more, and not above the reference by more than the 8 % of its
-    # trapezoidal weights
+    # the host's own sigma (the moving average under its noise model) is at least the
+    # reference's random-walk part (about 0.7 of it here) and above the reference by no more
+    # than its trapezoidal weights' 10 % on that part (find_rtl_check's doc)
     assert 0.4 * s["sigma"] < s["sigma_host"] < 1.1 * s["sigma"], s
     coarse_err = (res["coarse_azimuth"] - P.TRUE_AZIMUTH + math.pi) % (2 * math.pi) - math.pi
     assert abs(coarse_err) < math.radians(0.5), math.degrees(coarse_err)
