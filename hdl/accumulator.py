@@ -27,16 +27,18 @@ The six sums are kept 96 bits wide (sign-extended), as the ACC_* registers show 
 
 Implementation: the sums live in one 96-bit-wide memory (block RAM) of 8 words, one word per
 sum (:data:`SUM_NAMES` order) and one for the previous mark (``~t_mark``, ``~rlg_mark``). A
-sequencer works one sample at a time over a single 96-bit adder, in read / write steps of one
-cycle each: the previous mark (``d`` and the RLG difference), ``D``, ``start_d``, ``end_d``, then
+sequencer works one sample at a time over a single 96-bit adder, in steps of three cycles each
+(read the word; add, into a result register; write the result, so the adder has a whole cycle
+from flip-flops to flip-flops and nothing follows it): the previous mark (``d`` and the RLG difference), ``D``, ``start_d``, ``end_d``, then
 ``C`` (two steps: the RLG term, the table's ``k`` term), ``start_a`` and ``end_a``; steps a
 sample does not need are skipped. Samples arrive about every 2 s, so the unit needs no more than
 one sample in :data:`LATENCY` cycles: one waits in an entry buffer while the previous one is
 worked on; a third that arrives while both are taken is dropped and sets ``overrun``.
 
 The sums are read through ``r_en``/``r_sel``/``r_data`` (96 bits, the cycle after ``r_en``),
-which has priority over the sequencer: a read delays the sequencer by a cycle, or by two when it
-hits the word being written (the write waits, so a read never sees a half-written word).
+which has priority over the sequencer: a read in a step's read cycle delays the sequencer by a
+cycle, and so does a read of the word about to be written in its write cycle (the write waits, so
+a read never sees a half-written word); a read in the add cycle costs nothing.
 """
 
 from amaranth import Module, Signal, Cat, Const, Mux, signed, unsigned
@@ -63,10 +65,10 @@ SUM_WIDTH = 96
 #: Steps of the sequencer, in order (see the module doc).
 _STEPS = ("prev", "d", "start_d", "end_d", "c_rlg", "c_k", "start_a", "end_a")
 #: Cycles from a record's ``sample_valid`` strobe (cycle t) to the cycle (t + LATENCY) from which
-#: ``count``, the sums, ``flags`` and ``done`` include it, at most: the entry buffer, then a read
-#: and a write cycle per step, when the sequencer was idle and no ``r_en`` came in between
-#: (each ``r_en`` adds up to two cycles). Records at least LATENCY cycles apart never overrun.
-LATENCY = 1 + 2 * len(_STEPS)
+#: ``count``, the sums, ``flags`` and ``done`` include it, at most: the entry buffer, then a read,
+#: an add and a write cycle per step, when the sequencer was idle and no ``r_en`` came in between
+#: (each ``r_en`` adds up to one cycle). Records at least LATENCY cycles apart never overrun.
+LATENCY = 1 + 3 * len(_STEPS)
 
 #: Record flags that make the sample a record closes suspect (``plat_moving`` also from the
 #: record that opens it).
@@ -150,12 +152,12 @@ class MovingAverageAccumulator(wiring.Component):
 
     While a sample is being worked on the sums may disagree with each other (some include it,
     some not yet); all of them, ``count`` and ``flags`` are consistent from LATENCY cycles after
-    the latest strobe (plus two per read in between), in particular whenever ``done`` is high.
+    the latest strobe (plus one per read in between), in particular whenever ``done`` is high.
     """
 
     def __init__(self, *, registered_operand=True):
         #: For fast clocks: register the adder's operand (chosen in the read cycle, used in the
-        #: write cycle; 98 more flip-flops), add in three 32-bit lanes with carry select (64
+        #: add cycle; 98 more flip-flops), add in three 32-bit lanes with carry select (64
         #: more LUTs), and read the memory asynchronously into a register that a synchronous
         #: reset clears for a word still cleared by ``start`` (LUT RAM; a block RAM would need
         #: its own output register). Same results, same cycles.
@@ -258,12 +260,14 @@ class MovingAverageAccumulator(wiring.Component):
 
         # --- sequencer ---
         step = Signal(range(len(_STEPS)))
-        writing = Signal()                       # 0: read step, 1: write step
+        adding = Signal()                        # the step's add cycle
+        writing = Signal()                       # the step's write cycle (else: its read cycle)
         c_first = Signal()
         c_pos, c_neg = Signal(), Signal()
         c_fl = Signal(nflags)
         c_ctl = Signal(3)
-        res_r = Signal(W)                        # last result: [d | diff], then D, then C
+        res_q = Signal(W)                        # the adder's result, from the add cycle
+        res_r = Signal(W)                        # last result kept: [d | diff], then D, then C
         diff_r = Signal(COUNT_WIDTH)             # wrapped RLG difference
         in_start, in_end, last = c_ctl[0], c_ctl[1], c_ctl[2]
         needed = Signal()                        # the present step does something
@@ -304,7 +308,7 @@ class MovingAverageAccumulator(wiring.Component):
                 m.d.comb += y.eq(res_r)
         if self.registered_operand:
             # y, cin and split depend on the step and on registers that hold from a step's read
-            # cycle to its write cycle: last cycle's values are this cycle's
+            # cycle to its write cycle: last cycle's values are this cycle's (the add cycle's)
             y_r, cin_r, split_r = Signal(W), Signal(), Signal()
             m.d.sync += [y_r.eq(y), cin_r.eq(cin), split_r.eq(split)]
             y, cin, split = y_r, cin_r, split_r
@@ -339,37 +343,42 @@ class MovingAverageAccumulator(wiring.Component):
         with m.If(host):
             m.d.comb += [rd.addr.eq(self.r_sel), rd_en.eq(1),
                          rd_zero.eq(zeroed.bit_select(self.r_sel, 1))]
-        with m.Elif(~writing & needed):
+        with m.Elif(~writing & ~adding & needed):
             m.d.comb += [rd.addr.eq(addr), rd_en.eq(1),
                          rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))]
 
         last_step = step == len(_STEPS) - 1
         finish = Signal()                         # the sample is complete in this cycle
         m.d.comb += wr.addr.eq(addr)
-        with m.If(~writing):
+        with m.If(adding):
+            m.d.sync += [adding.eq(0), writing.eq(1), res_q.eq(res)]
+            with m.If(step == S["prev"]):
+                # the entry buffer is free from here on (a record can come 2 cycles after the
+                # one waiting): take what the sample needs now; keep ~t, ~rlg, so that the next
+                # prev step's adder gives t - t_prev, rlg - rlg_prev
+                m.d.comb += e_release.eq(1)
+                m.d.sync += [c_first.eq(e_first), c_pos.eq(e_pos), c_neg.eq(e_neg),
+                             c_fl.eq(e_fl), c_ctl.eq(e_ctl), res_r.eq(res),
+                             diff_r.eq(res[TIMEBASE_WIDTH:]), res_q.eq(~Cat(e_t, e_rlg))]
+        with m.Elif(~writing):
             with m.If(~needed):
                 with m.If(step != S["prev"]):
                     m.d.sync += step.eq(step + 1)
                     m.d.comb += finish.eq(last_step)
             with m.Elif(~host):
-                m.d.sync += writing.eq(1)
+                m.d.sync += adding.eq(1)
         with m.Elif(blocked):
-            m.d.sync += writing.eq(0)             # read again after the host's read
+            pass                                  # write after the host's read (res_q holds)
         with m.Else():
             m.d.sync += [writing.eq(0), step.eq(step + 1)]
-            m.d.comb += [wr.en.eq(1), wr.data.eq(res)]
+            m.d.comb += [wr.en.eq(1), wr.data.eq(res_q)]
             with m.If(step == S["prev"]):
-                # keep ~t, ~rlg: the next prev step's adder then gives t - t_prev, rlg - rlg_prev
-                m.d.comb += [e_release.eq(1), wr.data.eq(~Cat(e_t, e_rlg))]
-                m.d.sync += [c_first.eq(e_first), c_pos.eq(e_pos), c_neg.eq(e_neg),
-                             c_fl.eq(e_fl), c_ctl.eq(e_ctl), res_r.eq(res),
-                             diff_r.eq(res[TIMEBASE_WIDTH:])]
-                with m.If(e_first):
+                with m.If(c_first):
                     m.d.sync += step.eq(S["prev"])   # mark 0: no sample
             with m.Else():
                 m.d.sync += zeroed.bit_select(addr, 1).eq(0)
                 with m.If((step == S["d"]) | (step == S["c_rlg"]) | (step == S["c_k"])):
-                    m.d.sync += res_r.eq(res)
+                    m.d.sync += res_r.eq(res_q)
                 m.d.comb += finish.eq(last_step)
         with m.If(finish | overrun):
             m.d.sync += self.flags.eq(self.flags.as_value() | Mux(finish, c_fl, 0)
@@ -385,7 +394,7 @@ class MovingAverageAccumulator(wiring.Component):
                 n_r.eq(self.n), m_r.eq(self.m), l_r.eq(self.n - self.m + 1),
                 k_r.eq(self.k_fixed), cpr_r.eq(self.bias_cpr), ncpr_r.eq(-self.bias_cpr),
                 active.eq(params_ok), have_prev.eq(0), taken.eq(0), e_full.eq(0),
-                step.eq(S["prev"]), writing.eq(0), zeroed.eq(-1),
+                step.eq(S["prev"]), adding.eq(0), writing.eq(0), zeroed.eq(-1),
                 self.busy.eq(params_ok), self.done.eq(~params_ok), self.count.eq(0),
                 self.flags.eq(Mux(params_ok, 0, 1 << bit["params"])),
             ]

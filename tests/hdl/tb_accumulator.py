@@ -380,12 +380,12 @@ async def flags_reported(dut):
 
 
 def steps_cycles(k, n, m, bias_delta):
-    """Cycles the sequencer takes for sample ``k`` (1..N), by the rule of hdl.accumulator: two
-    per step the sample needs (the previous mark, D, C's RLG term; C's k term if bias_delta is
+    """Cycles the sequencer takes for sample ``k`` (1..N), by the rule of hdl.accumulator: three
+    (read, add, write) per step the sample needs (the previous mark, D, C's RLG term; C's k term if bias_delta is
     not 0; start_d and start_a if k < M; end_d and end_a if k >= N - M + 1), one per step it
     skips."""
     needed = [True, True, k < m, k >= n - m + 1, True, bias_delta != 0, k < m, k >= n - m + 1]
-    return sum(2 if need else 1 for need in needed)
+    return sum(3 if need else 1 for need in needed)
 
 
 @cocotb.test()
