@@ -197,10 +197,12 @@ class PlatformMotion(wiring.Component):
         # then start from a flip-flop beside them, not from the state register, which also feeds
         # the status read-back.
         main, in_approach, moving = Signal(), Signal(), Signal()
+        in_accel, in_decel = Signal(), Signal()
 
         def goto(new):
             return [state.eq(new), main.eq(new in (S.ACCEL, S.CRUISE, S.DECEL)),
-                    in_approach.eq(new == S.APPROACH)]
+                    in_approach.eq(new == S.APPROACH), in_accel.eq(new == S.ACCEL),
+                    in_decel.eq(new == S.DECEL)]
 
         m.d.comb += [
             moving.eq(main | in_approach | (state == S.SETTLING)),
@@ -251,6 +253,21 @@ class PlatformMotion(wiring.Component):
         with m.Else():
             m.d.sync += self.step.eq(0)
 
+        # --- the ramp: ``inc`` matters in ACCEL, CRUISE and DECEL only (the NCO adds
+        # ``vapp_top`` in the other states), so it is kept apart from the state machine's
+        # priorities: outside them it is preloaded with the approach rate the move starts
+        # from, in ACCEL and DECEL it ramps (also in a cycle in which a fault or stop leaves
+        # them: it is preloaded again from the next one). ``clamped`` is read in ACCEL only.
+        ge_hi, le_lo = Signal(), Signal()
+        m.d.comb += [ge_hi.eq(inc >= hi2), le_lo.eq(inc <= lo2)]
+        m.d.sync += clamped.eq(in_accel & ge_hi)
+        with m.If(~main):
+            m.d.sync += inc.eq(vapp2)
+        with m.Elif(in_accel):
+            m.d.sync += inc.eq(Mux(ge_hi, vmax2, inc + acc2))
+        with m.Elif(in_decel):
+            m.d.sync += inc.eq(Mux(le_lo, vapp2, inc - acc2))
+
         # --- state machine ---
         settle_rem = Signal(32)
         with m.If(state == S.FAULT):
@@ -270,7 +287,7 @@ class PlatformMotion(wiring.Component):
             m.d.sync += [
                 *goto(S.ACCEL), self.enable.eq(1), self.settled.eq(0),
                 remaining.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps)),
-                inc.eq(vapp2), phase.eq(0), n_acc.eq(0), self.steps_issued.eq(0), clamped.eq(0),
+                phase.eq(0), n_acc.eq(0), self.steps_issued.eq(0),
                 timer.eq(1), follow_cnt.eq(0),
             ]
             with m.If(self.move_steps != 0):
@@ -290,11 +307,6 @@ class PlatformMotion(wiring.Component):
                         m.d.sync += remaining.eq(remaining - 1)
                         with m.If(state == S.ACCEL):
                             m.d.sync += n_acc.eq(n_acc + 1)
-                    with m.If(state == S.ACCEL):
-                        m.d.sync += [inc.eq(Mux(inc >= hi2, vmax2, inc + acc2)),
-                                     clamped.eq(inc >= hi2)]
-                    with m.If(state == S.DECEL):
-                        m.d.sync += inc.eq(Mux(inc <= lo2, vapp2, inc - acc2))
                     with m.If(remaining == 0):
                         m.d.sync += [*goto(S.APPROACH), phase.eq(0)]
                     with m.Elif((state != S.DECEL) & (remaining <= n_acc)):
