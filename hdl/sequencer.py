@@ -133,22 +133,31 @@ class BiasSequencer(wiring.Component):
                     m.d.sync += self.fault_cause.eq(self.fault_cause | level_causes)
 
             with m.Case(SeqState.FORWARD, SeqState.BACKWARD):
-                with m.If(causes != 0):
+                # Priority: a fault cause, stop, then the mark. A mark cycle is never a timeout
+                # (``timed_out`` includes ~mark), so there the causes are the levels alone: the
+                # timeout's wide comparator then lies on no path into the reversal logic.
+                with m.If(self.mark):
+                    with m.If(level_causes != 0):
+                        enter_fault()
+                    with m.Elif(self.stop):
+                        m.d.sync += [state.eq(SeqState.IDLE), self.motor_en.eq(0)]
+                    with m.Else():
+                        m.d.sync += timer.eq(1)
+                        with m.If(self.mark_dir == self.motor_dir):
+                            with m.If(self.turn >= turns_eff):
+                                m.d.sync += [
+                                    self.motor_dir.eq(~self.motor_dir),
+                                    state.eq(Mux(self.motor_dir, SeqState.BACKWARD,
+                                                 SeqState.FORWARD)),
+                                    self.turn.eq(0),
+                                    self.reversals.eq(self.reversals + 1),
+                                ]
+                            with m.Else():
+                                m.d.sync += self.turn.eq(self.turn + 1)
+                with m.Elif(causes != 0):
                     enter_fault()
                 with m.Elif(self.stop):
                     m.d.sync += [state.eq(SeqState.IDLE), self.motor_en.eq(0)]
-                with m.Elif(self.mark):
-                    m.d.sync += timer.eq(1)
-                    with m.If(self.mark_dir == self.motor_dir):
-                        with m.If(self.turn >= turns_eff):
-                            m.d.sync += [
-                                self.motor_dir.eq(~self.motor_dir),
-                                state.eq(Mux(self.motor_dir, SeqState.BACKWARD, SeqState.FORWARD)),
-                                self.turn.eq(0),
-                                self.reversals.eq(self.reversals + 1),
-                            ]
-                        with m.Else():
-                            m.d.sync += self.turn.eq(self.turn + 1)
                 with m.Else():
                     m.d.sync += timer.eq(Mux(self.mark_timeout == 0, 1, timer + 1))
 
