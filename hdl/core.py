@@ -142,13 +142,20 @@ class AcquisitionCore(wiring.Component):
 
         m.submodules.fifo = rec_fifo = fifo.SyncFIFOBuffered(width=RECORD_LAYOUT.size,
                                                              depth=p.fifo_depth)
+        if p.record_stage:
+            # Room next cycle for one more, counting the record in the stage: ``occupied``
+            # is kept equal to ``rec_fifo.level + latch.rec_en`` (the FIFO's level moves by its
+            # writes, which rec_rdy never refuses, minus its reads) in a register of its own,
+            # so that only its top bit lies between the FIFO and the latch's decision.
+            occupied = Signal(range(p.fifo_depth + 2))
+            read = rec_fifo.r_rdy & rec_fifo.r_en
+            m.d.sync += occupied.eq(occupied + latch.rec_taken - read)
+            m.d.comb += latch.rec_rdy.eq(occupied < p.fifo_depth)
+        else:
+            m.d.comb += latch.rec_rdy.eq(rec_fifo.w_rdy)    # room now
         m.d.comb += [
             rec_fifo.w_data.eq(latch.rec_data.as_value()),
             rec_fifo.w_en.eq(latch.rec_en),
-            # staged: room next cycle for one more, counting the record the latch writes now;
-            # unstaged: room now
-            latch.rec_rdy.eq(rec_fifo.level + latch.rec_en < p.fifo_depth if p.record_stage
-                             else rec_fifo.w_rdy),
             self.records.payload.eq(rec_fifo.r_data),
             self.records.valid.eq(rec_fifo.r_rdy),
             rec_fifo.r_en.eq(self.records.ready),

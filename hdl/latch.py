@@ -62,6 +62,9 @@ class RevolutionLatch(wiring.Component):
         record is written in cycle ``m`` and ``rec_rdy`` says whether the FIFO takes it then.
         A record latched while ``rec_rdy`` is low is lost, counted, and flagged on the next
         record written.
+    rec_taken : Out(1)
+        A record is latched in this cycle and taken (``rec_rdy`` high): with ``stage``, it is
+        the ``rec_en`` of the next cycle.
     plat_load : Out(1)
         Zero the platform count in this cycle (first platform index).
     mark, mark_record : Out(1), Out(RECORD_LAYOUT)
@@ -89,7 +92,7 @@ class RevolutionLatch(wiring.Component):
             "bias_cpr": In(PHASE_WIDTH), "mark_pos": In(PHASE_WIDTH),
             "plat_moving": In(1), "seq_state": In(3),
             "rec_data": Out(RECORD_LAYOUT), "rec_en": Out(1), "rec_rdy": In(1),
-            "plat_load": Out(1),
+            "rec_taken": Out(1), "plat_load": Out(1),
             "mark": Out(1), "mark_record": Out(RECORD_LAYOUT),
             "index_seen": Out(1), "plat_homed": Out(1),
             "phase": Out(PHASE_WIDTH),
@@ -251,6 +254,7 @@ class RevolutionLatch(wiring.Component):
             rec.flags.lost_count.eq(pend_lost),
         ]
         written = mark & self.rec_rdy
+        m.d.comb += self.rec_taken.eq(written)
         m.d.sync += self.mark.eq(mark)
         if self.stage:
             # One register stage between the latch and the FIFO: ``rec_rdy`` must say whether
