@@ -36,6 +36,8 @@ def main(argv=None):
     ap.add_argument("--no-build", action="store_true")
     ap.add_argument("--build-instrument", action="store_true")
     ap.add_argument("--make-test-log", type=Path, default=None)
+    ap.add_argument("--no-rtl", action="store_true",
+                    help="skip the gateware-in-the-loop find (Verilator, about 3 min)")
     args = ap.parse_args(argv)
     os.chdir(ROOT)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -65,6 +67,12 @@ def main(argv=None):
     preset = load_preset("paper")
     analysis = paper.analyse(pairs, gyro_of_preset(preset))
     sweep = paper.merge_sweep([r for lab, r in pairs if lab == "fig5"])
+    rtl = None
+    if not args.no_rtl:
+        say("the gateware in the loop: the host's find against the RTL in Verilator")
+        from . import rtl_find
+        rtl = rtl_find.run()
+        say(f"  {'ok' if rtl['ok'] else 'FAILED'}, {rtl['sim_s_per_wall_s']:.3f} sim s per wall s")
     say("gateware reports")
     gw = gateware.collect(ROOT, build_missing=not args.no_build,
                           build_instrument=args.build_instrument)
@@ -75,6 +83,7 @@ def main(argv=None):
         "speed": {"one_find": one, "runs": speed.of_runs(results, sweep=sweep, wall=wall,
                                                           jobs=jobs)},
         "make_test": machine.make_test_time(args.make_test_log),
+        "rtl_find": rtl,
         "notes": [],
     }
     out["figures"] = plots.write_all(analysis, args.out)

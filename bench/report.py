@@ -182,9 +182,44 @@ def _speed(r):
                       if mt.get("real_seconds") else "") + f" (from `{mt['log']}`).")
     else:
         out.append("- `make test`: not measured (pass `--make-test-log FILE` with a saved log).")
-    out.append("- RTL bench (cocotb + Verilator) speed and the gateware-in-the-loop find are "
-               "not part of this bench.")
+    rf = r.get("rtl_find")
+    if rf:
+        out.append(f"- RTL (cocotb + Verilator, the gateware-in-the-loop find of section 2b): "
+                   f"{rf['sim_s']:.2f} simulated s in {rf['wall_s']:.0f} s wall: "
+                   f"**{rf['sim_s_per_wall_s']:.3f} simulated s per wall s** "
+                   f"({rf['cycles_per_wall_s'] / 1e3:.0f} k cycles/s at the scaled 1 MHz "
+                   f"clock); the board model above runs about "
+                   f"{o['speed'] / rf['sim_s_per_wall_s']:.0f}× faster in simulated time.")
+    else:
+        out.append("- RTL bench: not run (`--no-rtl`).")
     return out + [""]
+
+
+def _rtl_find(r):
+    rf = r.get("rtl_find")
+    if not rf:
+        return []
+    arcsec = 180 / math.pi * 3600
+    out = ["## 2b. The real gateware in the loop", "",
+           "The host's own find (`host.procedures._run_find`: coarse find, then the east-west "
+           "fine find) drives the acquisition board plus the instrument emulator in Verilator "
+           "through the UART pins, on the scaled scenario of `tests/hdl/find_rtl_params.py` "
+           "(1 MHz clock, 3000-count RLG, Earth rate scaled up so that a dwell of seconds "
+           "resolves it). The board model then replays the same logged inputs.", ""]
+    if rf["failure"]:
+        out += ["**The host's find failed:**", "", "```", rf["failure"], "```", ""]
+        return out
+    out += [f"- azimuth {math.degrees(rf['azimuth']):.5f}°, truth "
+            f"{math.degrees(rf['truth']):.5f}°: error **{rf['error'] * arcsec:+.1f}″** "
+            f"against σ = {rf['sigma'] * arcsec:.1f}″ (eqs. 6–7; the host's own σ "
+            f"{rf['sigma_host'] * arcsec:.1f}″);",
+            f"- coarse find {math.degrees(rf['coarse_azimuth']):.3f}°;"
+            if rf.get("coarse_azimuth") is not None else "- no coarse find;",
+            f"- records: {rf['records_compared']} compared with the board model's, "
+            f"**{rf['mismatches']} differ**; the host received {rf['records_host']};",
+            f"- {rf['sim_s']:.2f} simulated s in {rf['wall_s']:.0f} s wall "
+            f"(build {rf['build_s'] or 0:.0f} s).", ""]
+    return out
 
 
 def _targets(a):
@@ -221,7 +256,7 @@ def markdown(r):
     lines = ["# North finder — benchmark report", "", "Regenerate with `make bench` "
              "(docs/bench.md). Numbers in report.json; figures fig3–5.png beside this file.", ""]
     lines += _machine(r) + [""]
-    lines += _fig3(a) + _fig4(a) + _fig5(a) + _diag(a) + _headline(a) + _gateware(r) + _speed(r)
+    lines += _fig3(a) + _fig4(a) + _fig5(a) + _diag(a) + _headline(a) + _rtl_find(r) + _gateware(r) + _speed(r)
     lines += _targets(a)
     if r.get("notes"):
         lines += ["## Notes", ""] + [f"- {n}" for n in r["notes"]] + [""]
