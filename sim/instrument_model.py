@@ -332,7 +332,8 @@ class InstrumentModel:
             return
         step = tw.physics_ticks
         grid = np.arange((start // step + 1) * step, to, step, dtype=np.int64)
-        ts = self.table.knots             # drive changes and nominal ramp ends
+        self.table.plan(to)
+        ts = self.table.knots             # drive changes and ramp ends, not ripple sectors
         lo = bisect_right(ts, start)
         hi = bisect_left(ts, to)
         bounds = np.union1d(grid, np.array(ts[lo:hi], dtype=np.int64))
@@ -340,8 +341,19 @@ class InstrumentModel:
         t0, t1 = ticks[:-1], ticks[1:]
         n = t1 - t0
         w = 2 * math.pi * self.clock_hz / _TWO64                 # omega unit -> rad/s
-        omega0 = np.array([self.table.omega(int(a)) for a in t0], dtype=np.float64)
-        omega1 = np.array([self.table.omega(int(b) - 1) for b in t1], dtype=np.float64)
+        tab = self.table
+        o0 = [tab.omega(a) for a in t0.tolist()]
+        o1 = [tab.omega(b - 1) for b in t1.tolist()]
+        omega0 = np.array(o0, dtype=np.float64)
+        omega1 = np.array(o1, dtype=np.float64)
+        if any(tw.emulator.ripple):
+            # The physics takes the table rate as linear over a step; under ripple it is not
+            # (sector steps), so both ends are shifted to make the step's table angle exact:
+            # the lock-in model's fringe phase then follows the table's true angle.
+            shift = np.array([(2 * (tab.theta(b) - tab.theta(a)) - (v0 + v1) * (b - a))
+                              / (2 * (b - a)) for a, b, v0, v1
+                              in zip(t0.tolist(), t1.tolist(), o0, o1)], dtype=np.float64)
+            omega0, omega1 = omega0 + shift, omega1 + shift
         input_rate = tw.input_rate(self.plat, t0, self.clock_hz)
         extra = tw.gyro.extra_angle(n / self.clock_hz, omega0 * w, omega1 * w, input_rate)
         phi_steps = np.rint(extra / tw.q_rad * 2.0**32)           # 2^-32 count per step

@@ -11,6 +11,9 @@ they change is the one from the next tick on, exactly as in the gateware:
 - :class:`PlatformTrajectory` — ``add_step(tick, up)`` (a counted rising edge of ``plat_step`` in
   cycle ``tick``; the encoder moves at ``tick + 1``); ``pi``, ``position``.
 
+With a servo-ripple table (``EmulatorParams.ripple``) the table's target speed steps at every
+sector boundary the angle crosses; :class:`TableTrajectory` plans those segments lazily.
+
 Table and RLG values are piecewise "affine-rate" sequences: on a segment starting at tick
 ``ta``, ``x[ta + n] = x0 + n*v0 + a*n*(n-1)/2``. Crossing searches (:meth:`first_crossing`,
 :meth:`last_crossing`) find, segment by segment and within each segment on the monotone spans,
@@ -21,7 +24,7 @@ not monotonic, each monotone span is searched on its own).
 Valid stimulus (what the acquisition core's glitch filters need; :mod:`sim.fast_core` relies on
 it): successive position changes of each encoder at least ``hold`` ticks apart, i.e.
 
-- bias table: ``omega_max <= 2**(64 - bias_cpr_log2) // bias_hold``
+- bias table: ``omega_max + max|ripple| <= 2**(64 - bias_cpr_log2) // bias_hold``
   (:meth:`hdl.emulator.EmulatorParams.max_omega`);
 - RLG: ``|omega*rlg_cpr + r| <= (2**64 - |quad_skew|) // rlg_hold`` at every tick
   (:meth:`~hdl.emulator.EmulatorParams.max_rlg_rate`);
@@ -185,12 +188,13 @@ class TableTrajectory(_AffineRate):
         self.drive = (0, 0)
         #: Every drive change given, ``(tick, en, dir)``, in order.
         self.changes = []
-        #: Ticks at which the drive changed or its nominal ramp ends (the ripple-free
-        #: segment starts; with ripple the ramp's true end differs by at most
-        #: ``max|ripple| / alpha`` ticks): where a physics step should break.
+        #: Ticks at which the drive changed or omega first reached its target after that (the
+        #: ripple-free segment starts; with ripple the later sector steps are left out): where
+        #: a physics step should break. Complete below a tick once :meth:`plan` reached it.
         self.knots = [0]
         self._ripple = any(params.ripple)
         self._pending = None            # (tick, theta, omega) where the plan stops (ripple)
+        self._ramping = False           # (ripple) the drive change's ramp has not ended yet
 
     def target(self, en, direction):
         """Nominal target velocity of the drive (ripple-free)."""
@@ -210,14 +214,15 @@ class TableTrajectory(_AffineRate):
         del self._ts[i:], self._x0[i:], self._v0[i:], self._a[i:]
         d = target - omega
         alpha = self.params.alpha
-        n = -(-abs(d) // alpha)              # ticks until omega reaches the nominal target
+        n = -(-abs(d) // alpha)              # ticks until omega reaches the target
         del self.knots[bisect_left(self.knots, tick):]
         self.knots.append(tick)
-        if n:
-            self.knots.append(tick + n)
         if self._ripple and en:
             self._pending = (tick, theta, omega)
+            self._ramping = True
             return
+        if n:
+            self.knots.append(tick + n)
         self._pending = None
         if d == 0:
             self._append(tick, theta, omega, 0)
@@ -247,6 +252,7 @@ class TableTrajectory(_AffineRate):
                     n = (theta - (theta // period) * period) // -omega + 1
                 self._append(t0, theta, omega, 0)
                 self._pending = (t0 + n, theta + n * omega, omega)
+                self._ramping = False
                 continue
             a = p.alpha if target > omega else -p.alpha
             n_end = -(-abs(target - omega) // p.alpha)
@@ -254,8 +260,16 @@ class TableTrajectory(_AffineRate):
             self._append(t0, theta, omega, a)
             if n is None or n == n_end:
                 self._pending = (t0 + n_end, _val(theta, omega, a, n_end), target)
+                if self._ramping:
+                    self._ramping = False
+                    self.knots.append(t0 + n_end)
             else:
                 self._pending = (t0 + n, _val(theta, omega, a, n), omega + a * n)
+
+    def plan(self, t):
+        """Makes the segments (and :attr:`knots`) final up to tick ``t``."""
+        if self._pending is not None:
+            self._plan(t)
 
     def segment(self, t):
         if self._pending is not None:

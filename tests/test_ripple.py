@@ -182,3 +182,36 @@ def test_find_is_ripple_immune():
     assert sigma1 == pytest.approx(sigma0, rel=1e-3)
     assert abs(err1 - err0) < 0.3 * sigma0, (err0 / ARCSEC, err1 / ARCSEC, sigma0 / ARCSEC)
     assert abs(err1) < 4 * sigma1
+
+
+def test_physics_sees_the_rippled_table_angle():
+    """The board model's physics steps under ripple: each step's table angle, as the RLG model
+    integrates it ((rate0 + rate1) / 2 * dt), equals the trajectory's exact angle over the step
+    (the lock-in model's fringe phase follows the table), although the end rates alone would
+    miss it by many counts."""
+    dev = make_board("paper", seed=2, overrides={"table.ripple_amplitude": 1.0,
+                                                  "table.ripple_harmonic": 2})
+    model = dev.model
+    gyro, calls = model.twin.gyro, []
+    real = gyro.extra_angle
+
+    def spy(dt, rate0, rate1, input_rate):
+        calls.append((np.array(dt), np.array(rate0), np.array(rate1)))
+        return real(dt, rate0, rate1, input_rate)
+
+    gyro.extra_angle = spy
+    board = open_board(device=dev)
+    board.configure(bias_turns=2, bias_cpr=16384, mark_pos=0)
+    board.stream(True)
+    board.bias_start()
+    board.collect(12)
+    dt, r0, r1 = (np.concatenate(x) for x in zip(*calls))
+    ticks = np.concatenate([[0], np.cumsum(np.rint(dt * CLOCK).astype(np.int64))])
+    table, q = model.table, model.twin.q_rad
+    exact = np.array([table.theta(int(b)) - table.theta(int(a))
+                      for a, b in zip(ticks[:-1], ticks[1:])], dtype=np.float64) * 2 * math.pi / 2.0**64
+    plain = np.array([(table.omega(int(a)) + table.omega(int(b) - 1)) * (b - a) / 2
+                      for a, b in zip(ticks[:-1], ticks[1:])], dtype=np.float64) * 2 * math.pi / 2.0**64
+    assert np.max(np.abs(0.5 * (r0 + r1) * dt - exact)) < 1e-3 * q
+    assert np.max(np.abs(plain - exact)) > 10 * q
+    assert np.sum(np.sign(r0) != np.sign(r1)) >= 2          # reversals among the steps
