@@ -224,6 +224,7 @@ class TableTrajectory(_AffineRate):
         if n:
             self.knots.append(tick + n)
         self._pending = None
+        self._ramping = False
         if d == 0:
             self._append(tick, theta, omega, 0)
             return

@@ -47,7 +47,7 @@ def random_drive(rng, n, changes):
     return out
 
 
-def brute_table(p, drive, n):
+def brute_table(p, drive, n, targets=None):
     """theta[0..n], omega[0..n] by the recurrence (the ripple offset of sector ``floor(theta *
     sectors / 2**64) mod sectors`` added to the target while enabled)."""
     theta, omega = [p.theta0], [0]
@@ -63,6 +63,8 @@ def brute_table(p, drive, n):
             sectors = len(p.ripple)
             target += p.ripple[(theta[-1] * sectors // ONE) % sectors]
         w = omega[-1]
+        if targets is not None:
+            targets.append(target)
         theta.append(theta[-1] + w)
         omega.append(w + max(-p.alpha, min(p.alpha, target - w)))
     return theta, omega
@@ -125,6 +127,33 @@ def test_table_and_rlg_every_tick(seed, ripple):
     assert min(omega) < 0 < max(omega) or p.omega_max == 0
     if ripple:                  # ... and the ripple changed the cruise speed
         assert len({w for w in omega if abs(w) > p.omega_max // 3}) > 4
+
+
+@pytest.mark.parametrize("ripple", [False, True])
+@pytest.mark.parametrize("seed", range(4))
+def test_knots(seed, ripple):
+    """knots: every drive change, and the tick at which omega first lands on its target after
+    it (when it was not there already), by brute force."""
+    rng = random.Random(seed + 400)
+    p = random_params(rng, ripple=ripple)
+    drive = random_drive(rng, N, 10)
+    targets = []
+    theta, omega = brute_table(p, drive, N + 1, targets)
+    table = TableTrajectory(p)
+    for t, e, d in drive:
+        table.set_drive(t, e, d)
+    table.plan(N)
+    ticks = sorted({t for t, _, _ in drive})
+    expect = [0]
+    for i, t in enumerate(ticks):
+        expect.append(t)
+        end = ticks[i + 1] if i + 1 < len(ticks) else N
+        if omega[t] != targets[t]:
+            land = next((u for u in range(t + 1, end + 1) if omega[u] == targets[u - 1]), None)
+            if land is not None and land < end:
+                expect.append(land)
+    got = [k for k in table.knots if k < N]
+    assert got == sorted(set(expect)), (got, expect)
 
 
 def test_ripple_queries_out_of_order():
