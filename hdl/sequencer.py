@@ -142,7 +142,6 @@ class BiasSequencer(wiring.Component):
                     with m.Elif(self.stop):
                         m.d.sync += [state.eq(SeqState.IDLE), self.motor_en.eq(0)]
                     with m.Else():
-                        m.d.sync += timer.eq(1)
                         with m.If(self.mark_dir == self.motor_dir):
                             with m.If(self.turn >= turns_eff):
                                 m.d.sync += [
@@ -158,8 +157,10 @@ class BiasSequencer(wiring.Component):
                     enter_fault()
                 with m.Elif(self.stop):
                     m.d.sync += [state.eq(SeqState.IDLE), self.motor_en.eq(0)]
-                with m.Else():
-                    m.d.sync += timer.eq(Mux(self.mark_timeout == 0, 1, timer + 1))
+                # Ticks since the last mark: read only while running (``start`` sets it to 1),
+                # so it counts regardless of the priorities above, and its enable does not wait
+                # for the timeout comparator.
+                m.d.sync += timer.eq(Mux(self.mark | (self.mark_timeout == 0), 1, timer + 1))
 
             with m.Default():       # IDLE (and any unused encoding)
                 with m.If(causes != 0):
