@@ -45,6 +45,8 @@ class InstrumentParams:
     step_width: int = 100
     #: Register the accumulator's adder operand (hdl.accumulator; for fast clocks).
     acc_registered_operand: bool = True
+    #: The link picks record bytes a cycle ahead (:class:`hdl.link.Link` ``pick_ahead``).
+    link_pick_ahead: bool = True
     #: BOARD_FLAGS value.
     board_flags: int = 0
     #: BUILD_HASH value (64 bits; see hdl.build).
@@ -92,7 +94,7 @@ class Instrument(wiring.Component):
         m.submodules.acc = acc = MovingAverageAccumulator(
             registered_operand=p.acc_registered_operand)
         m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)
-        m.submodules.link = link = Link()
+        m.submodules.link = link = Link(pick_ahead=p.link_pick_ahead)
         m.submodules.uart_rx = urx = UARTReceiver(divisor=p.uart_divisor)
         m.submodules.uart_tx = utx = UARTTransmitter(divisor=p.uart_divisor)
 

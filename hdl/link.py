@@ -73,8 +73,12 @@ class Link(wiring.Component):
         Wrapping counters.
     """
 
-    def __init__(self, *, regs=REGISTERS):
+    def __init__(self, *, regs=REGISTERS, pick_ahead=True):
+        #: For fast clocks: pick a record's bytes a cycle ahead into registers (16 flip-flops
+        #: and a second byte multiplexer), so that the record's wide byte multiplexer ends in
+        #: flip-flops instead of the content FIFO's write data. Same bytes, same cycles.
         self.regs = regs
+        self.pick_ahead = pick_ahead
         super().__init__({
             "rx": In(stream.Signature(8)), "tx": Out(stream.Signature(8)),
             "addr": Out(range(regs.size)), "r_en": Out(1), "r_data": In(32),
@@ -327,19 +331,38 @@ class Link(wiring.Component):
                         m.d.sync += started.eq(0)
 
         # ---------------- record and fault frames ----------------
-        # records: bytes picked straight from the FIFO's output, which holds still until popped
+        # records: bytes picked from the FIFO's output, which holds still until popped
         rec_src = stream.Signature(CONTENT_LAYOUT).create()
         rec_idx = Signal(range(3 + RECORD_BYTES))
+        rec_last = rec_idx == 2 + RECORD_BYTES
         rec_bytes = Cat(Const(PROTOCOL_VERSION, 8), Const(FrameType.RECORD, 8), Const(0, 8),
                         self.records.payload.as_value())
+        advance = rec_src.valid & rec_src.ready
+        # The record is popped in the cycle after its last byte (from a register, so that
+        # none of the content FIFO's and the arbiter's logic reaches the record FIFO's); in
+        # that cycle no frame starts on it.
+        popping = Signal()
+        m.d.sync += popping.eq(advance & rec_last)
         m.d.comb += [
-            rec_src.valid.eq(self.stream_enable & self.records.valid),
-            rec_src.payload.data.eq(rec_bytes.word_select(rec_idx, 8)),
-            rec_src.payload.last.eq(rec_idx == 2 + RECORD_BYTES),
+            rec_src.valid.eq(self.stream_enable & self.records.valid & ~popping),
+            rec_src.payload.last.eq(rec_last),
+            self.records.ready.eq(popping),
         ]
-        with m.If(rec_src.valid & rec_src.ready):
-            m.d.sync += rec_idx.eq(Mux(rec_src.payload.last, 0, rec_idx + 1))
-            m.d.comb += self.records.ready.eq(rec_src.payload.last)
+        if self.pick_ahead:
+            # Both candidates of the next cycle's byte, picked from registers only: the byte of
+            # this index and that of the next; the next cycle takes one by whether this one
+            # advanced. (The first three bytes are constants, so a record that has just come
+            # is read from the FIFO's output only from the cycle after, when it holds still.)
+            idx_next = Mux(rec_last, 0, rec_idx + 1)
+            this_byte, next_byte, advanced = Signal(8), Signal(8), Signal()
+            m.d.sync += [this_byte.eq(rec_bytes.word_select(rec_idx, 8)),
+                         next_byte.eq(rec_bytes.word_select(idx_next, 8)),
+                         advanced.eq(advance)]
+            m.d.comb += rec_src.payload.data.eq(Mux(advanced, next_byte, this_byte))
+        else:
+            m.d.comb += rec_src.payload.data.eq(rec_bytes.word_select(rec_idx, 8))
+        with m.If(advance):
+            m.d.sync += rec_idx.eq(Mux(rec_last, 0, rec_idx + 1))
         m.submodules.fault_src = fault_src = _ShiftSource(3 + 4)
         fault_pending = Signal()
         fault_value = Signal(32)
