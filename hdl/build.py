@@ -372,7 +372,8 @@ def _rerun_seeds(out_dir, env, family, clock_mhz, seeds=SEEDS):
     pnr_line, = _script_lines(out_dir, pnr_var)
     pack_lines = _script_lines(out_dir, pack_var)
     first = f"--seed {seeds[0]}"
-    assert first in pnr_line, pnr_line
+    if first not in pnr_line:
+        raise ValueError(f"the build script's nextpnr line has no '{first}': {pnr_line}")
 
     def run(lines):
         for line in lines:
