@@ -170,11 +170,11 @@ class PlatformMotion(wiring.Component):
         ]
         vmax_w, vapp_w = Signal(signed(W + 1)), Signal(W + 1)
         m.d.comb += [vmax_w.eq(vmax1 << F), vapp_w.eq(vapp1 << F)]
-        vmax2, vapp2, acc2 = Signal(W), Signal(W), Signal(32)
+        vmax2, vapp2, vapp_top, acc2 = Signal(W), Signal(W), Signal(32), Signal(32)
         hi2 = Signal(signed(W + 2))      # ACCEL: inc >= hi2  <=>  inc + accel >= v_max
         lo2 = Signal(W + 1)              # DECEL: inc <= lo2  <=>  inc - accel <= v_approach
         m.d.sync += [
-            vmax2.eq(vmax_w), vapp2.eq(vapp_w), acc2.eq(acc1),
+            vmax2.eq(vmax_w), vapp2.eq(vapp_w), vapp_top.eq(vapp1), acc2.eq(acc1),
             hi2.eq(vmax_w - acc1), lo2.eq(vapp_w + acc1),
         ]
 
@@ -198,18 +198,11 @@ class PlatformMotion(wiring.Component):
         # the status read-back.
         main, in_approach, moving = Signal(), Signal(), Signal()
         in_accel, in_decel = Signal(), Signal()
-        # The NCO's addend, ``inc[F:]`` in ACCEL, CRUISE and DECEL, else the approach rate
-        # (``vapp1`` of the cycle before), kept in a register of its own (written with every state change too), so that the NCO adds
-        # two flip-flops: ``inc_next`` is the ramp's next ``inc`` (below).
-        addend = Signal(32)
-        inc_next = Signal(W)
 
         def goto(new):
-            in_main = new in (S.ACCEL, S.CRUISE, S.DECEL)
-            return [state.eq(new), main.eq(in_main),
+            return [state.eq(new), main.eq(new in (S.ACCEL, S.CRUISE, S.DECEL)),
                     in_approach.eq(new == S.APPROACH), in_accel.eq(new == S.ACCEL),
-                    in_decel.eq(new == S.DECEL),
-                    addend.eq(inc_next[F:] if in_main else vapp1)]
+                    in_decel.eq(new == S.DECEL)]
 
         m.d.comb += [
             moving.eq(main | in_approach | (state == S.SETTLING)),
@@ -219,7 +212,7 @@ class PlatformMotion(wiring.Component):
         clamped = Signal()           # ACCEL reached v_max in the previous cycle: -> CRUISE
         remaining, n_acc = Signal(32), Signal(32)
         nco_sum = Signal(33)
-        m.d.comb += nco_sum.eq(phase + addend)
+        m.d.comb += nco_sum.eq(phase + Mux(main, inc[F:], vapp_top))
         carry = nco_sum[32]
         fire_main, app_carry, want = Signal(), Signal(), Signal()
         m.d.comb += [
@@ -261,22 +254,19 @@ class PlatformMotion(wiring.Component):
             m.d.sync += self.step.eq(0)
 
         # --- the ramp: ``inc`` matters in ACCEL, CRUISE and DECEL only (the NCO adds
-        # the approach rate in the other states), so it is kept apart from the state machine's
+        # ``vapp_top`` in the other states), so it is kept apart from the state machine's
         # priorities: outside them it is preloaded with the approach rate the move starts
         # from, in ACCEL and DECEL it ramps (also in a cycle in which a fault or stop leaves
         # them: it is preloaded again from the next one). ``clamped`` is read in ACCEL only.
         ge_hi, le_lo = Signal(), Signal()
         m.d.comb += [ge_hi.eq(inc >= hi2), le_lo.eq(inc <= lo2)]
         m.d.sync += clamped.eq(in_accel & ge_hi)
-        m.d.comb += inc_next.eq(inc)
         with m.If(~main):
-            m.d.comb += inc_next.eq(vapp2)
+            m.d.sync += inc.eq(vapp2)
         with m.Elif(in_accel):
-            m.d.comb += inc_next.eq(Mux(ge_hi, vmax2, inc + acc2))
+            m.d.sync += inc.eq(Mux(ge_hi, vmax2, inc + acc2))
         with m.Elif(in_decel):
-            m.d.comb += inc_next.eq(Mux(le_lo, vapp2, inc - acc2))
-        # the state stays (the state machine's goto overrides this)
-        m.d.sync += [inc.eq(inc_next), addend.eq(Mux(main, inc_next[F:], vapp1))]
+            m.d.sync += inc.eq(Mux(le_lo, vapp2, inc - acc2))
 
         # --- steps since the encoder last moved: read (registered, by ``not_following_r``)
         # only while moving, cleared when a move starts, so kept apart from the state
