@@ -7,6 +7,8 @@ rtol 1e-10) through the ramp, and at constant rate by whole beat periods ``2 pi 
 RLG angle minus the integral of ``d``. First-order (Fresnel) estimate for a linear sweep at
 ``alpha`` through zero: ``-L sqrt(pi / (g alpha)) (sin psi0 +- cos psi0)`` with ``psi0`` the free
 phase at the turning point, RMS over ``psi0`` ``L sqrt(pi / (g alpha))`` (0.047" at the preset).
+A dwell's six reversals against that first-order map (exact drive integrals between turning
+points, the cruise's beat deficit): how they add or cancel with the Earth rate.
 """
 
 import dataclasses
@@ -164,3 +166,85 @@ def test_cycles_in_the_twin_step_by_step_against_the_reference(input_rate):
     assert len(windows) == 4
     # Over the cycles: the reversal errors plus the cruise's -sgn(u) L^2/(2|u|) (alternating).
     assert abs(total_twin - sum(windows)) < 0.05 * FRINGE
+
+
+# -- a dwell's reversals: coherence set by the phase advance per cycle --------------------------
+
+def dwell_profile(input_rate, reversals=6):
+    """Knots (t, u) of a dwell: from the start of a forward cruise, ``reversals`` reversals,
+    8 turns between turning points, u = table + input rate (rad/s)."""
+    w, alpha = TABLE.rate, TABLE.accel
+    cruise = TABLE.turns * 2 * math.pi / w - w / alpha
+    ramp = 2 * w / alpha
+    t, u, sign = [0.0], [w], 1
+    for _ in range(reversals):
+        t += [t[-1] + cruise, t[-1] + cruise + ramp]
+        u += [sign * w, -sign * w]
+        sign = -sign
+    t.append(t[-1] + cruise)
+    u.append(sign * w)
+    return np.array(t), np.array(u) + input_rate
+
+
+def first_order_dwell(phase, t, u):
+    """The dwell's summed reversal errors (rad) by the first-order map: at each turning point
+    the Fresnel error, between them the exact drive integral less the cruise's beat deficit."""
+    lock = PARAMS.lock_in
+    amp = lock * math.sqrt(math.pi / (G * TABLE.accel))
+    # knots with the zero crossings, and the drive's integral up to each
+    ts, us, turns = [t[0]], [u[0]], []
+    for (ta, tb), (ua, ub) in zip(zip(t[:-1], t[1:]), zip(u[:-1], u[1:])):
+        if ua * ub < 0:
+            ts.append(ta + (tb - ta) * ua / (ua - ub))
+            us.append(0.0)
+            turns.append(len(ts) - 1)
+        ts.append(tb)
+        us.append(ub)
+    ts, ds = np.array(ts), drive(np.array(us))
+    integral = np.concatenate(([0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * np.diff(ts))))
+    deficit = np.zeros(len(ts))
+    for i in range(1, len(ts)):
+        if us[i] == us[i - 1]:
+            d = ds[i]
+            deficit[i] = (math.copysign(math.sqrt(d * d - lock * lock), d) - d) * (ts[i] - ts[i - 1])
+    free = integral + np.cumsum(deficit)
+    total, shift = 0.0, 0.0
+    for i in turns:
+        psi = phase + G * (free[i] + shift)
+        down = us[i - 1] > 0
+        err = -amp * (math.sin(psi) + (-1.0 if down else 1.0) * math.cos(psi))
+        total += err
+        shift += err
+    return total
+
+
+def twin_dwell(phase, t, u, input_rate):
+    """The twin's summed reversal errors over the dwell (rad), cruise deficits taken out."""
+    model = RlgModel(PARAMS, rng=np.random.default_rng(0), phase=phase)
+    lock, total = PARAMS.lock_in, 0.0
+    for (ta, tb), (ua, ub) in zip(zip(t[:-1], t[1:]), zip(u[:-1], u[1:])):
+        err = twin_step(model, ua, ub, tb - ta, input_rate)
+        if ua == ub:
+            d = float(drive(ua))
+            err -= (math.copysign(math.sqrt(d * d - lock * lock), d) - d) * (tb - ta)
+        total += err
+    return total
+
+
+def test_dwell_errors_add_or_cancel_with_the_earth_rate_as_the_first_order_map_says():
+    # Two Earth rates about the axis, 0.2 fringe per bias cycle apart: the dwell's six reversal
+    # errors nearly cancel at one and add coherently at the other (docs/twin.md, section 4).
+    # Independent reversals would give sqrt(6) times one reversal's RMS at both.
+    cycle = 2 * (TABLE.turns * 2 * math.pi / TABLE.rate + TABLE.rate / TABLE.accel)
+    phases = np.linspace(-math.pi, math.pi, 16, endpoint=False)
+    rms = {}
+    for label, fringes in (("cancel", 0.3), ("add", 0.5)):
+        input_rate = fringes * FRINGE / cycle
+        t, u = dwell_profile(input_rate)
+        twin = np.array([twin_dwell(p, t, u, input_rate) for p in phases])
+        ref = np.array([first_order_dwell(p, t, u) for p in phases])
+        assert twin == pytest.approx(ref, abs=0.25 * fresnel_rms())
+        rms[label] = math.sqrt(np.mean(twin**2))
+        assert rms[label] == pytest.approx(math.sqrt(np.mean(ref**2)), rel=0.15)
+    assert rms["cancel"] < 0.7 * fresnel_rms()
+    assert rms["add"] > 1.2 * math.sqrt(6) * fresnel_rms()
