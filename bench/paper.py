@@ -318,8 +318,10 @@ def _why(targets, *, fig3, fig4, fig5, best, t16, diag):
               f"{b['sigma']:.1f}\" at east"
               + (f"; {off:.0f}' off east the 200-s sigma is {d_off['sigma']:.1f}\" with the "
                  f"lock-in and {d_off0['sigma']:.1f}\" without it"
-                 + (": off east the reversals' lock-in errors no longer cancel between the two "
-                    "positions" if d_off["sigma"] > 1.3 * d_off0["sigma"] else "")
+                 + (": a dwell's reversal lock-in errors add or cancel with the fringe phase "
+                    "advance per bias cycle, which the Earth rate sets (period 19.4' of "
+                    "heading on this preset, docs/twin.md section 4); exact east is a "
+                    "favourable heading" if d_off["sigma"] > 1.3 * d_off0["sigma"] else "")
                  if d_off and d_off0 else ""))
     notes[3] = (f"deviation {f['slope'] - 1.002:+.5f}'/find = "
                 f"{(f['slope'] - 1.002) / f['sigma_slope']:+.1f} sigma of the fit "
