@@ -9,7 +9,8 @@ import json
 
 import pytest
 
-from hdl.build import BOARDS, SIGNALS, load_pinout, check_pinout, pinout_resources, build
+from hdl.build import (BOARDS, SIGNALS, SEEDS, load_pinout, check_pinout, pinout_resources,
+                       build)
 
 #: Minimum fmax of the ECP5 build: 20 % margin over its 100 MHz system clock.
 ECP5_FMAX_MIN_MHZ = 120.0
@@ -153,6 +154,12 @@ def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
     assert report["timing_met"], f"fmax {report['fmax_mhz']} MHz at 100 MHz"
     assert report["fmax_mhz"] >= report["clock_mhz"]
     assert report["toolchain_error"] is None and report["bitstream"] is not None
+    # the seed kept is the first of hdl.build.SEEDS that met timing, and the figures are its own
+    attempts = report["seed_attempts"]
+    assert [a["seed"] for a in attempts] == list(SEEDS[:len(attempts)])
+    assert attempts[-1]["seed"] == report["nextpnr_seed"]
+    assert attempts[-1]["fmax_mhz"] == report["fmax_mhz"]
+    assert all(a["fmax_mhz"] < report["clock_mhz"] for a in attempts[:-1])
     assert 0 < report["luts_used"] < report["luts_total"]
     assert 0 < report["ffs_used"] < report["ffs_total"]
     assert report["brams_used"] <= report["brams_total"]
