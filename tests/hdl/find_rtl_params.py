@@ -26,33 +26,25 @@ count >= bias_hold; RLG at most (0.06 + 0.02) count per tick against (1 - 0.1)/r
 """
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from hdl.emulator import EmulatorParams, ONE, PLAT_ONE
-from hdl.instrument import InstrumentParams
-from hdl.params import CoreParams
 from hdl.registers import BoardFlag
 from host.session import Instrument
 from host.solvers import horizontal_earth_rate
 from sim.physics.earth import earth_rate
 from sim.physics.noise import AngleRandomWalk
+import twin_params
 
-#: System clock, Hz.
-CLOCK_HZ = 1_000_000
-#: Ticks per table revolution at full speed, and of the ramp from rest to full speed.
-REV_TICKS = 50_000
-RAMP_TICKS = 5_000
+#: System clock (Hz), ticks per table revolution at full speed and of the ramp from rest to
+#: full speed: the twin bench's.
+CLOCK_HZ, REV_TICKS, RAMP_TICKS = twin_params.CLOCK_HZ, twin_params.REV_TICKS, twin_params.RAMP_TICKS
 
-#: The board (UART divisor 4, as the twin bench).
-PARAMS = InstrumentParams(
-    clock_hz=CLOCK_HZ,
-    baud=CLOCK_HZ // 4,
-    core=CoreParams(rlg_hold=2, bias_hold=4, plat_hold=4, fifo_depth=8),
-    step_width=8,
-    board_flags=int(BoardFlag.RTL),
-    build_hash=0x6669_6E64_0000_0001,
-)
+#: The board: the twin bench's (UART divisor 4), with a build hash of its own.
+PARAMS = replace(twin_params.PARAMS, build_hash=0x6669_6E64_0000_0001)
+assert PARAMS.board_flags == int(BoardFlag.RTL)
 
 _OMEGA_MAX = ONE // REV_TICKS
 #: The instrument behind the board's pins.
