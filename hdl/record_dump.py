@@ -18,8 +18,9 @@ class RecordDump(wiring.Component):
     """Serialises each record into its :data:`~hdl.record.RECORD_BYTES` (48) bytes, little-endian.
 
     Byte 0 is bits 0..7 of the record layout, byte 1 bits 8..15, and so on: the same byte order
-    :func:`hdl.record.encode_record` produces. A record is consumed from ``records`` together
-    with its last byte; its payload is read in place (a stream holds its payload while
+    :func:`hdl.record.encode_record` produces. A record is consumed from ``records`` in the
+    cycle after its last byte (from a register, so that the consumer's ready does not reach the
+    FIFO's read logic); its payload is read in place (a stream holds its payload while
     ``valid`` and not ``ready``), so there is no record-wide buffer, only a 48:1 byte mux and
     a one-byte output register. Throughput is one byte per cycle when ``bytes`` is always ready.
 
@@ -42,9 +43,11 @@ class RecordDump(wiring.Component):
         # One output register (a pipe stage) between the 48:1 byte mux and ``bytes``, so that the
         # mux is not in series with the consumer's ready.
         load = Signal()
+        popping = Signal()                   # the record whose last byte was loaded
+        m.d.sync += popping.eq(load & last)
         m.d.comb += [
-            load.eq(self.records.valid & (~self.bytes.valid | self.bytes.ready)),
-            self.records.ready.eq(load & last),
+            load.eq(self.records.valid & ~popping & (~self.bytes.valid | self.bytes.ready)),
+            self.records.ready.eq(popping),
         ]
         with m.If(load):
             m.d.sync += [
