@@ -84,6 +84,15 @@ def test_none_meets_keeps_the_best(tmp_path):
     assert report["fmax"]["clk"]["achieved"] == 97.0
 
 
+def test_goal_above_the_clock(tmp_path):
+    """With a goal of 120 MHz a placement that meets the 100 MHz clock is not enough."""
+    env = _setup(tmp_path, {1: 118.0, 2: 112.0, 3: 125.0, 4: 130.0})
+    seed, attempts = _rerun_seeds(tmp_path, env, "ecp5", CLOCK_MHZ, seeds=(1, 2, 3, 4),
+                                  goal_mhz=120.0)
+    assert seed == 3 and [a["seed"] for a in attempts] == [1, 2, 3]
+    assert (tmp_path / "packed").read_text().strip() == "3"
+
+
 def test_script_without_the_seed_is_refused(tmp_path):
     env = _setup(tmp_path, {1: 90.0})
     script = tmp_path / "build_top.sh"

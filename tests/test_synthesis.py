@@ -9,7 +9,7 @@ import json
 
 import pytest
 
-from hdl.build import (BOARDS, SIGNALS, SEEDS, load_pinout, check_pinout, pinout_resources,
+from hdl.build import (BOARDS, SIGNALS, SEEDS, FMAX_GOAL, load_pinout, check_pinout, pinout_resources,
                        build)
 
 #: Minimum fmax of the ECP5 build: 20 % margin over its 100 MHz system clock.
@@ -159,7 +159,8 @@ def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
     assert [a["seed"] for a in attempts] == list(SEEDS[:len(attempts)])
     assert attempts[-1]["seed"] == report["nextpnr_seed"]
     assert attempts[-1]["fmax_mhz"] == report["fmax_mhz"]
-    assert all(a["fmax_mhz"] < report["clock_mhz"] for a in attempts[:-1])
+    assert all(a["fmax_mhz"] < FMAX_GOAL["instrument"] * report["clock_mhz"]
+               for a in attempts[:-1])
     assert 0 < report["luts_used"] < report["luts_total"]
     assert 0 < report["ffs_used"] < report["ffs_total"]
     assert report["brams_used"] <= report["brams_total"]
