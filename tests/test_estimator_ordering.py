@@ -16,7 +16,8 @@ import math
 import numpy as np
 import pytest
 
-from host.procedures import open_session, fine_find, compare_estimators
+from host.procedures import compare_estimators
+from twin_finds import east_fine_find, wrapped
 
 RUNS = 50
 SAMPLES = 48
@@ -26,23 +27,11 @@ ARCSEC = math.pi / 180 / 3600
 def _errors():
     errors = {}
     for seed in range(3000, 3000 + RUNS):
-        s = open_session(sim=True, preset="paper", seed=seed, command="ordering")
-        try:
-            b, inst = s.board, s.inst
-            b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0)
-            b.set_platform_profile(inst.profile())
-            b.stream(True)
-            b.bias_start()
-            s.wait_records(3)
-            truth = s.truth["true_azimuth"]
-            p_east = (math.pi / 2 - truth) % (2 * math.pi)
-            _, _, angles = fine_find(s, az0=truth, estimator="moving", samples=SAMPLES, p1=p_east)
+        with east_fine_find(preset="paper", seed=seed, samples=SAMPLES, estimator="moving",
+                            command="ordering") as (s, truth, _, _, angles):
             az = compare_estimators(s, s.last_dwells, angles, az0=truth)
-        finally:
-            s.board.close()
         for name, value in az.items():
-            err = (value - truth + math.pi) % (2 * math.pi) - math.pi
-            errors.setdefault(name, []).append(err / ARCSEC)
+            errors.setdefault(name, []).append(wrapped(value - truth) / ARCSEC)
     return {name: np.array(e) for name, e in errors.items()}
 
 

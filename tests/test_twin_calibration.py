@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from host.procedures import open_session, fine_find, compare_estimators, _cycles
+from host.procedures import compare_estimators, _cycles
+from twin_finds import east_fine_find, wrapped
 
 RUNS = 16
 ARCSEC = math.pi / 180 / 3600
@@ -21,24 +22,12 @@ ARCSEC = math.pi / 180 / 3600
 def _scatter(samples, seeds):
     errors = {}
     for seed in seeds:
-        s = open_session(sim=True, preset="paper", seed=seed, command="calibration")
-        try:
-            b, inst = s.board, s.inst
-            b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0)
-            b.set_platform_profile(inst.profile())
-            b.stream(True)
-            b.bias_start()
-            s.wait_records(3)
-            truth = s.truth["true_azimuth"]
-            p_east = (math.pi / 2 - truth) % (2 * math.pi)
-            sol, ests, angles = fine_find(s, az0=truth, estimator="moving", samples=samples, p1=p_east)
+        with east_fine_find(preset="paper", seed=seed, samples=samples, estimator="moving",
+                            command="calibration") as (s, truth, sol, ests, angles):
             az = compare_estimators(s, s.last_dwells, angles, az0=truth,
-                                    cycles=_cycles(samples, inst))
-        finally:
-            b.close()
+                                    cycles=_cycles(samples, s.inst))
         for name, value in az.items():
-            err = (value - truth + math.pi) % (2 * math.pi) - math.pi
-            errors.setdefault(name, []).append(err / ARCSEC)
+            errors.setdefault(name, []).append(wrapped(value - truth) / ARCSEC)
     return {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in errors.items()}
 
 

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from host.procedures import open_session, fine_find
+from twin_finds import east_fine_find, wrapped
 from host.solvers import sigma_gyro, sigma_azimuth_eq6
 
 RUNS = 100
@@ -21,20 +21,10 @@ SETTINGS = {"rlg.arw": str(ARW_DEG_RTH)}
 def test_ordinary_average_scatter_matches_eq8():
     errors, durations = [], []
     for seed in range(1000, 1000 + RUNS):
-        s = open_session(sim=True, preset="ideal", seed=seed, settings=SETTINGS, command="eq8")
-        try:
-            b, inst = s.board, s.inst
-            b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0)
-            b.set_platform_profile(inst.profile())
-            b.stream(True)
-            b.bias_start()
-            s.wait_records(3)
-            truth = s.truth["true_azimuth"]
-            sol, ests, _ = fine_find(s, az0=truth, estimator="ordinary", samples=16,
-                                     p1=(math.pi / 2 - truth) % (2 * math.pi))
-        finally:
-            b.close()
-        errors.append((sol.azimuth - truth + math.pi) % (2 * math.pi) - math.pi)
+        with east_fine_find(preset="ideal", seed=seed, samples=16, estimator="ordinary",
+                            settings=SETTINGS, command="eq8") as (s, truth, sol, ests, _):
+            inst = s.inst
+        errors.append(wrapped(sol.azimuth - truth))
         durations += [e.duration / s.clock_hz for e in ests]
     t = float(np.mean(durations))                       # one position's dwell, s
     q = inst.q
