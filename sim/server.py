@@ -156,11 +156,8 @@ def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready
     (the twin's board built from the CLI's preset, seed, settings, latitude, heading options);
     ``progress`` is accepted for the CLI's calling convention and not used."""
     if device_factory is None:
-        try:
-            from sim.board import board_from_options
-        except ImportError as exc:
-            raise NotImplementedError("sim.board.board_from_options(**options) is needed to build "
-                                      "the simulated board from CLI options") from exc
+        from sim.board import board_from_options
+
         def device_factory():
             return board_from_options(**board_options)
     elif board_options:
