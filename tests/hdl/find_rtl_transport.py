@@ -16,12 +16,12 @@ import struct
 
 import cocotb
 from cocotb.task import resume
-from cocotb.triggers import Event, FallingEdge, First, Timer
+from cocotb.triggers import Event, First, Timer
 
 from hdl.protocol import Deframer, FrameType
 from hdl.record import decode_record
 from hdl.registers import REGISTERS
-from tb_common import PERIOD_NS
+from tb_common import PERIOD_NS, uart_receive
 
 __all__ = ["UartHost", "RtlDevice"]
 
@@ -98,15 +98,8 @@ class UartHost:
             self.bytes_out += len(data)
 
     async def _monitor(self):
-        line = self.tb.dut.uart_tx
         while True:
-            await FallingEdge(line)
-            await Timer(self.bit_ns * 1.5, unit="ns")
-            byte = 0
-            for i in range(8):
-                byte |= int(line.value) << i
-                await Timer(self.bit_ns, unit="ns")
-            assert int(line.value) == 1, "stop bit low on the board's TX"
+            byte = await uart_receive(self.tb.dut.uart_tx, bit_ns=self.bit_ns)
             self.rx.append(byte)
             self.bytes_in += 1
             self.rx_event.set()

@@ -78,6 +78,27 @@ class PinDriver:
                 getattr(dut, name).value = level
 
 
+async def uart_send(pin, data, *, bit_ns):
+    """Drive ``pin`` with ``data`` as 8N1 UART bytes, ``bit_ns`` per bit."""
+    for byte in data:
+        for bit in [0] + [(byte >> i) & 1 for i in range(8)] + [1]:
+            pin.value = bit
+            await Timer(bit_ns, unit="ns")
+
+
+async def uart_receive(line, *, bit_ns):
+    """The next 8N1 byte on ``line``: waits for its start bit, samples mid-bit; a low stop bit
+    fails the bench."""
+    await FallingEdge(line)
+    await Timer(bit_ns * 1.5, unit="ns")
+    byte = 0
+    for i in range(8):
+        byte |= int(line.value) << i
+        await Timer(bit_ns, unit="ns")
+    assert int(line.value) == 1, "stop bit low on the board's TX"
+    return byte
+
+
 class StreamMonitor:
     """Collects the payloads of a ``valid``/``ready`` stream whose ``ready`` the bench drives.
 

@@ -6,7 +6,7 @@ import random
 import struct
 
 import cocotb
-from cocotb.triggers import Timer, RisingEdge, FallingEdge
+from cocotb.triggers import Timer, RisingEdge
 
 from hdl.protocol import FrameType, Deframer, read_command, write_command, stream_command
 from hdl.record import decode_record
@@ -15,7 +15,7 @@ from hdl.sequencer import SeqState
 from hdl.motion import MotionState
 import sim.accumulator_model as acc_model
 from sim.stimulus import channel_levels
-from tb_common import ClockedTB, PERIOD_NS
+from tb_common import ClockedTB, PERIOD_NS, uart_send, uart_receive
 from instrument_params import (PARAMS, BIAS_CPR, BIAS_GAP, RLG_GAP, RLG_PER_REV, OVERRUN,
                                BAD_FRAMES)
 import tb_link
@@ -52,22 +52,11 @@ class BoardTB(ClockedTB):
 
     # ---------------- host side ----------------
     async def _send(self, data):
-        for byte in data:
-            bits = [0] + [(byte >> i) & 1 for i in range(8)] + [1]
-            for bit in bits:
-                self.dut.uart_rx.value = bit
-                await Timer(BIT_NS, unit="ns")
+        await uart_send(self.dut.uart_rx, data, bit_ns=BIT_NS)
 
     async def _uart_monitor(self):
-        line = self.dut.uart_tx
         while True:
-            await FallingEdge(line)
-            await Timer(BIT_NS * 1.5, unit="ns")
-            byte = 0
-            for i in range(8):
-                byte |= int(line.value) << i
-                await Timer(BIT_NS, unit="ns")
-            assert int(line.value) == 1, "stop bit low on the board's TX"
+            byte = await uart_receive(self.dut.uart_tx, bit_ns=BIT_NS)
             for frame in self.deframer.feed(bytes([byte])):
                 if frame.type == FrameType.RECORD:
                     self.records.append(decode_record(frame.body))

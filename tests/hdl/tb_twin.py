@@ -23,7 +23,7 @@ from cocotb.triggers import Timer, FallingEdge, RisingEdge, First, ReadOnly
 from hdl.protocol import FrameType, Deframer, read_command, write_command, stream_command
 from hdl.record import decode_record
 from hdl.registers import REGISTERS, Command
-from tb_common import ClockedTB, PERIOD_NS, bench_config
+from tb_common import ClockedTB, PERIOD_NS, uart_send, uart_receive, bench_config
 import twin_params as P
 
 M64 = (1 << 64) - 1
@@ -96,15 +96,8 @@ class TwinTB(ClockedTB):
             steps.append((tick, int(dut.plat_dir.value), int(dut.plat_en.value)))
 
     async def _uart_monitor(self):
-        line = self.dut.uart_tx
         while True:
-            await FallingEdge(line)
-            await Timer(BIT_NS * 1.5, unit="ns")
-            byte = 0
-            for i in range(8):
-                byte |= int(line.value) << i
-                await Timer(BIT_NS, unit="ns")
-            assert int(line.value) == 1, "stop bit low on the board's TX"
+            byte = await uart_receive(self.dut.uart_tx, bit_ns=BIT_NS)
             for frame in self.deframer.feed(bytes([byte])):
                 if frame.type == FrameType.RECORD:
                     self.records.append(decode_record(frame.body))
@@ -115,10 +108,7 @@ class TwinTB(ClockedTB):
 
     # --- host ----------------------------------------------------------------------------------
     async def _send(self, data):
-        for byte in data:
-            for bit in [0] + [(byte >> i) & 1 for i in range(8)] + [1]:
-                self.dut.uart_rx.value = bit
-                await Timer(BIT_NS, unit="ns")
+        await uart_send(self.dut.uart_rx, data, bit_ns=BIT_NS)
 
     async def request(self, data, *, timeout_ticks=20_000):
         """Sends a command frame, returns the response with the current tag."""
