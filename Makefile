@@ -33,9 +33,10 @@ find: install
 	$(VENV)/bin/nf-host find --sim $(ARGS)
 
 ## the benchmark report (paper reproduction, targets, gateware, speed) in bench/results/ (not in
-## make test; about 10 min on 2 cores): make bench [ARGS="--quick" | ARGS="--make-test-log FILE"]
+## make test; about 13 min on 2 cores, with both boards' instrument bitstreams):
+## make bench [ARGS="--quick" | ARGS="--make-test-log FILE"]
 bench: install
-	$(PY) -m bench $(ARGS)
+	$(PY) -m bench --build-instrument $(ARGS)
 
 clean:
 	rm -rf build
