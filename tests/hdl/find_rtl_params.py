@@ -30,7 +30,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from hdl.emulator import EmulatorParams, ONE, PLAT_ONE
+from hdl.emulator import ONE, PLAT_ONE
 from hdl.registers import BoardFlag
 from host.session import Instrument
 from host.solvers import horizontal_earth_rate
@@ -46,22 +46,9 @@ CLOCK_HZ, REV_TICKS, RAMP_TICKS = twin_params.CLOCK_HZ, twin_params.REV_TICKS, t
 PARAMS = replace(twin_params.PARAMS, build_hash=0x6669_6E64_0000_0001)
 assert PARAMS.board_flags == int(BoardFlag.RTL)
 
-_OMEGA_MAX = ONE // REV_TICKS
-#: The instrument behind the board's pins.
-EMU_PARAMS = EmulatorParams(
-    rlg_cpr=3000,
-    bias_cpr_log2=8,
-    bias_index_pos=100,
-    omega_max=_OMEGA_MAX,
-    alpha=_OMEGA_MAX // RAMP_TICKS,
-    plat_step_inc=PLAT_ONE,            # one encoder count per step
-    plat_cpr_log2=10,
-    plat_index_pos=0,
-    quad_skew=ONE // 10,
-    theta0=ONE // 3 + 12345,
-    phi0=ONE // 7,
-    pi0=PLAT_ONE // 2,                 # mid-count 0: on the index from reset
-)
+#: The instrument behind the board's pins: the twin bench's, with a platform moved one encoder
+#: count per step and its index at count 0 (the platform starts mid-count 0, on the index).
+EMU_PARAMS = replace(twin_params.EMU_PARAMS, plat_step_inc=PLAT_ONE, plat_index_pos=0)
 PLAT_CPR = 1 << EMU_PARAMS.plat_cpr_log2
 
 #: Site and truth: latitude (rad) and the true azimuth of the platform zero (rad).
