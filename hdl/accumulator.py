@@ -35,10 +35,21 @@ sample does not need are skipped. Samples arrive about every 2 s, so the unit ne
 one sample in :data:`LATENCY` cycles: one waits in an entry buffer while the previous one is
 worked on; a third that arrives while both are taken is dropped and sets ``overrun``.
 
-The sums are read through ``r_en``/``r_sel``/``r_data`` (96 bits, the cycle after ``r_en``),
-which has priority over the sequencer: a read in a step's read cycle delays the sequencer by a
-cycle, and so does a read of the word about to be written in its write cycle (the write waits, so
-a read never sees a half-written word); a read in the add cycle costs nothing.
+The sums are read through ``r_en``/``r_sel``/``r_data`` (96 bits, the cycle after ``r_en``).
+How depends on ``registered_operand``:
+
+* ``False`` (the iCE40's; one block RAM, no room for a second copy): the host shares the memory's
+  read port and has priority over the sequencer: a read in a step's read cycle delays the
+  sequencer by a cycle, and so does a read of the word about to be written in its write cycle
+  (the write waits, so a read never sees a half-written word); a read in the add cycle costs
+  nothing.
+* ``True`` (the ECP5's, for 100 MHz and more; LUT RAM with asynchronous reads): the host has a
+  read port of its own (Yosys gives it its own copy of the LUT RAM) and its own 96-bit read
+  register, so reads never delay the sequencer and :data:`LATENCY` is exact. A read of a word in
+  the cycle it is written returns the old word, whole (the write is one 96-bit write, seen from the
+  next cycle on). The sequencer's read address is a register of its own, written with the step,
+  and the zero mask of a word still cleared by ``start`` is decided from registers, so the
+  memory's read path is flip-flop -> LUT RAM -> operand register.
 """
 
 from amaranth import Module, Signal, Cat, Const, Mux, signed, unsigned
@@ -66,8 +77,10 @@ SUM_WIDTH = 96
 _STEPS = ("prev", "d", "start_d", "end_d", "c_rlg", "c_k", "start_a", "end_a")
 #: Cycles from a record's ``sample_valid`` strobe (cycle t) to the cycle (t + LATENCY) from which
 #: ``count``, the sums, ``flags`` and ``done`` include it, at most: the entry buffer, then a read,
-#: an add and a write cycle per step, when the sequencer was idle and no ``r_en`` came in between
-#: (each ``r_en`` adds up to one cycle). Records at least LATENCY cycles apart never overrun.
+#: an add and a write cycle per step, when the sequencer was idle and, with
+#: ``registered_operand=False``, no ``r_en`` came in between (there each ``r_en`` adds up to one
+#: cycle; with ``registered_operand=True`` reads cost nothing and a sample that needs every step
+#: takes exactly LATENCY). Records at least LATENCY cycles apart never overrun.
 LATENCY = 1 + 3 * len(_STEPS)
 
 #: Record flags that make the sample a record closes suspect (``plat_moving`` also from the
@@ -152,15 +165,21 @@ class MovingAverageAccumulator(wiring.Component):
 
     While a sample is being worked on the sums may disagree with each other (some include it,
     some not yet); all of them, ``count`` and ``flags`` are consistent from LATENCY cycles after
-    the latest strobe (plus one per read in between), in particular whenever ``done`` is high.
+    the latest strobe (with ``registered_operand=False`` plus one per read in between), in
+    particular whenever ``done`` is high.
     """
 
     def __init__(self, *, registered_operand=True):
-        #: For fast clocks: register the adder's operand (chosen in the read cycle, used in the
-        #: add cycle; 98 more flip-flops), add in three 32-bit lanes with carry select (64
-        #: more LUTs), and read the memory asynchronously into a register that a synchronous
-        #: reset clears for a word still cleared by ``start`` (LUT RAM; a block RAM would need
-        #: its own output register). Same results, same cycles.
+        #: For fast clocks (the ECP5): register the adder's operand (chosen in the read cycle,
+        #: used in the add cycle; 98 more flip-flops), add in three 32-bit lanes with carry
+        #: select (64 more LUTs), and read the memory asynchronously (LUT RAM; a block RAM would
+        #: need its own output register) through two ports: the sequencer's, addressed by a
+        #: register written with the step, into the operand register in every cycle, which a
+        #: synchronous reset decided from registers clears for a word still cleared by
+        #: ``start``; and the host's, into a 96-bit read register of its own (a second copy of
+        #: the LUT RAM), so host reads never stall the sequencer (see the module doc). Same
+        #: sums and flags; sample timing as without reads. ``False`` (the iCE40): one
+        #: synchronous read port (block RAM) shared with the host, which has priority.
         self.registered_operand = registered_operand
         super().__init__({
             "start": In(1), "n": In(N_WIDTH), "m": In(N_WIDTH),
@@ -174,6 +193,7 @@ class MovingAverageAccumulator(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         W = SUM_WIDTH
+        fast = self.registered_operand
         rec = self.record
         nflags = len(ACC_FLAG_NAMES)
         bit = {name: i for i, name in enumerate(ACC_FLAG_NAMES)}
@@ -236,30 +256,47 @@ class MovingAverageAccumulator(wiring.Component):
         with m.Elif(e_release):
             m.d.sync += e_full.eq(0)
 
-        # --- the sums' memory and its read port (shared by the host and the sequencer) ---
+        # --- the sums' memory and its read ports ---
         m.submodules.storage = mem = memory.Memory(shape=W, depth=8, init=[])
         wr = mem.write_port()
         zeroed = Signal(len(SUM_NAMES))          # sums cleared by start, not written since
         rd_en = Signal()
         rd_zero = Signal()                       # the word read now is to read as 0
         x = Signal(W)
-        if self.registered_operand:
-            # The read register is written here, not by the memory's read port: a word still
-            # cleared by ``start`` reads as 0 by a synchronous reset of the register, so no mask
-            # lies between it and the adder (for LUT RAM with an asynchronous read).
+        step = Signal(range(len(_STEPS)))        # the sequencer's step (see below)
+        if fast:
+            # Two asynchronous read ports (LUT RAM, which Yosys duplicates: one copy each).
+            # The sequencer's: its address is a register written with ``step`` (the word of the
+            # step being worked on), read into ``x`` in every cycle (only the read cycle's value
+            # is used, in the add cycle), and a word still cleared by ``start`` reads as 0 by a
+            # synchronous reset of ``x`` decided from registers, so the path into ``x`` is
+            # flip-flop -> LUT RAM -> x. The host's: its own port and register, so the sequencer
+            # never waits for it. Reads see the memory before this cycle's write: a read of a
+            # word in its write cycle returns the old word, whole (the write is one 96-bit write).
+            assert len(_STEPS) == 1 << (len(_STEPS) - 1).bit_length()   # step + 1 wraps to prev
+            addr = Signal(range(8), init=prev_addr)
+            addr_next = Signal(range(8))         # the word of step + 1
+            with m.Switch(step):
+                for i in range(len(_STEPS)):
+                    with m.Case(i):
+                        m.d.comb += addr_next.eq(step_addr[_STEPS[(i + 1) % len(_STEPS)]])
             rd = mem.read_port(domain="comb")
-            with m.If(rd_en):
-                m.d.sync += x.eq(Mux(rd_zero, 0, rd.data))
+            m.d.comb += [rd.addr.eq(addr), rd_zero.eq(zeroed.bit_select(addr, 1))]  # 0: prev
+            m.d.sync += x.eq(Mux(rd_zero, 0, rd.data))
+            host_rd = mem.read_port(domain="comb")
+            host_data = Signal(W)
+            m.d.comb += [host_rd.addr.eq(self.r_sel), self.r_data.eq(host_data)]
+            with m.If(self.r_en):
+                m.d.sync += host_data.eq(Mux(zeroed.bit_select(self.r_sel, 1), 0, host_rd.data))
         else:
             rd = mem.read_port()
             rd_zero_r = Signal()
             m.d.comb += [rd.en.eq(rd_en), x.eq(Mux(rd_zero_r, 0, rd.data))]
             with m.If(rd_en):
                 m.d.sync += rd_zero_r.eq(rd_zero)
-        m.d.comb += self.r_data.eq(x)
+            m.d.comb += self.r_data.eq(x)
 
         # --- sequencer ---
-        step = Signal(range(len(_STEPS)))
         adding = Signal()                        # the step's add cycle
         writing = Signal()                       # the step's write cycle (else: its read cycle)
         c_first = Signal()
@@ -282,11 +319,12 @@ class MovingAverageAccumulator(wiring.Component):
                 m.d.comb += needed.eq(c_pos | c_neg)
             with m.Default():
                 m.d.comb += needed.eq(1)
-        addr = Signal(range(8))
-        with m.Switch(step):
-            for name, i in S.items():
-                with m.Case(i):
-                    m.d.comb += addr.eq(step_addr[name])
+        if not fast:
+            addr = Signal(range(8))
+            with m.Switch(step):
+                for name, i in S.items():
+                    with m.Case(i):
+                        m.d.comb += addr.eq(step_addr[name])
 
         # operand, carry-in and the 96-bit adder, in two lanes (t / ticks: 64, rlg: 32)
         y = Signal(W)
@@ -338,14 +376,25 @@ class MovingAverageAccumulator(wiring.Component):
                 res.eq(Cat(lo[:TIMEBASE_WIDTH], hi)),
             ]
 
-        host = self.r_en
-        blocked = host & (self.r_sel == addr)    # the host reads the word about to be written
-        with m.If(host):
-            m.d.comb += [rd.addr.eq(self.r_sel), rd_en.eq(1),
-                         rd_zero.eq(zeroed.bit_select(self.r_sel, 1))]
-        with m.Elif(~writing & ~adding & needed):
-            m.d.comb += [rd.addr.eq(addr), rd_en.eq(1),
-                         rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))]
+        if not fast:
+            host = self.r_en
+            blocked = host & (self.r_sel == addr)    # the host reads the word about to be written
+            with m.If(host):
+                m.d.comb += [rd.addr.eq(self.r_sel), rd_en.eq(1),
+                             rd_zero.eq(zeroed.bit_select(self.r_sel, 1))]
+            with m.Elif(~writing & ~adding & needed):
+                m.d.comb += [rd.addr.eq(addr), rd_en.eq(1),
+                             rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))]
+
+        def to_next_step():
+            m.d.sync += step.eq(step + 1)
+            if fast:
+                m.d.sync += addr.eq(addr_next)
+
+        def to_prev_step():
+            m.d.sync += step.eq(S["prev"])
+            if fast:
+                m.d.sync += addr.eq(prev_addr)
 
         last_step = step == len(_STEPS) - 1
         finish = Signal()                         # the sample is complete in this cycle
@@ -363,18 +412,24 @@ class MovingAverageAccumulator(wiring.Component):
         with m.Elif(~writing):
             with m.If(~needed):
                 with m.If(step != S["prev"]):
-                    m.d.sync += step.eq(step + 1)
+                    to_next_step()
                     m.d.comb += finish.eq(last_step)
-            with m.Elif(~host):
-                m.d.sync += adding.eq(1)
-        with m.Elif(blocked):
-            pass                                  # write after the host's read (res_q holds)
+            if fast:                              # the host has its own port: never wait
+                with m.Else():
+                    m.d.sync += adding.eq(1)
+            else:
+                with m.Elif(~host):
+                    m.d.sync += adding.eq(1)
+        if not fast:
+            with m.Elif(blocked):
+                pass                              # write after the host's read (res_q holds)
         with m.Else():
-            m.d.sync += [writing.eq(0), step.eq(step + 1)]
+            m.d.sync += writing.eq(0)
+            to_next_step()
             m.d.comb += [wr.en.eq(1), wr.data.eq(res_q)]
             with m.If(step == S["prev"]):
                 with m.If(c_first):
-                    m.d.sync += step.eq(S["prev"])   # mark 0: no sample
+                    to_prev_step()                # mark 0: no sample
             with m.Else():
                 m.d.sync += zeroed.bit_select(addr, 1).eq(0)
                 with m.If((step == S["d"]) | (step == S["c_rlg"]) | (step == S["c_k"])):
@@ -394,8 +449,9 @@ class MovingAverageAccumulator(wiring.Component):
                 n_r.eq(self.n), m_r.eq(self.m), l_r.eq(self.n - self.m + 1),
                 k_r.eq(self.k_fixed), cpr_r.eq(self.bias_cpr), ncpr_r.eq(-self.bias_cpr),
                 active.eq(params_ok), have_prev.eq(0), taken.eq(0), e_full.eq(0),
-                step.eq(S["prev"]), adding.eq(0), writing.eq(0), zeroed.eq(-1),
+                adding.eq(0), writing.eq(0), zeroed.eq(-1),
                 self.busy.eq(params_ok), self.done.eq(~params_ok), self.count.eq(0),
                 self.flags.eq(Mux(params_ok, 0, 1 << bit["params"])),
             ]
+            to_prev_step()
         return m

@@ -13,3 +13,5 @@ ACC_BAD_PARAMS_FRACTION = 0.02
 #: pipeline takes one record per cycle) and of the contract's minimum, 2 cycles.
 ACC_GAP1_P = 0.1
 ACC_GAP2_P = 0.5
+#: Bench tests of the registered_operand (ECP5) form only: the host's own read port.
+REGISTERED_ONLY = ("host_port_never_stalls",)

@@ -22,7 +22,7 @@ from hdl.accumulator import (LATENCY, ACC_FLAG_NAMES, RECORD_FLAG_NAMES, WIDTHS,
                              SUM_NAMES, SUM_WIDTH)
 from hdl.record import record_to_int, RECORD_DTYPE
 from sim.accumulator_model import accumulate
-from tb_common import ClockedTB, PERIOD_NS
+from tb_common import ClockedTB, PERIOD_NS, bench_config
 from accumulator_params import (ACC_SEED, ACC_RANDOM_DWELLS, ACC_MID_CHECK_FRACTION,
                                 ACC_BAD_PARAMS_FRACTION, ACC_GAP2_P)
 
@@ -32,6 +32,8 @@ OUTPUTS = {"sum_a": WIDTHS["c"], "sum_d": WIDTHS["d"], "start_a": WIDTHS["wa"],
 K_MIN, K_MAX = -(1 << (K_WIDTH - 1)), (1 << (K_WIDTH - 1)) - 1
 #: Cycles after the last strobe by which every sample is in: one record may have been waiting.
 SETTLE = 2 * LATENCY
+#: The variant under test: ``registered_operand`` (ECP5: the host has its own read port).
+REGISTERED = bench_config().get("registered_operand", True)
 #: Leaf fields the accumulator ignores: randomised to show that.
 OTHER_FIELDS = [name for name in RECORD_DTYPE.names
                 if name not in ("t_mark", "rlg_mark", "bias_delta") + RECORD_FLAG_NAMES]
@@ -379,13 +381,22 @@ async def flags_reported(dut):
         assert (await tb.read()) == expected(dwell) and (await tb.read())["count"] == 0, (bn, bm)
 
 
+#: The sequencer's steps and the sum each writes (None: the previous mark, not readable).
+STEP_WORDS = [("prev", None), ("d", "sum_d"), ("start_d", "start_d"), ("end_d", "end_d"),
+              ("c_rlg", "sum_a"), ("c_k", "sum_a"), ("start_a", "start_a"), ("end_a", "end_a")]
+
+
+def steps_needed(k, n, m, bias_delta):
+    """Which steps (:data:`STEP_WORDS` order) sample ``k`` (1..N) needs, by the rule of
+    hdl.accumulator: the previous mark, D, C's RLG term; C's k term if bias_delta is not 0;
+    start_d and start_a if k < M; end_d and end_a if k >= N - M + 1."""
+    return [True, True, k < m, k >= n - m + 1, True, bias_delta != 0, k < m, k >= n - m + 1]
+
+
 def steps_cycles(k, n, m, bias_delta):
-    """Cycles the sequencer takes for sample ``k`` (1..N), by the rule of hdl.accumulator: three
-    (read, add, write) per step the sample needs (the previous mark, D, C's RLG term; C's k term if bias_delta is
-    not 0; start_d and start_a if k < M; end_d and end_a if k >= N - M + 1), one per step it
-    skips."""
-    needed = [True, True, k < m, k >= n - m + 1, True, bias_delta != 0, k < m, k >= n - m + 1]
-    return sum(3 if need else 1 for need in needed)
+    """Cycles the sequencer takes for sample ``k`` (1..N): three (read, add, write) per step the
+    sample needs, one per step it skips."""
+    return sum(3 if need else 1 for need in steps_needed(k, n, m, bias_delta))
 
 
 @cocotb.test()
@@ -462,3 +473,79 @@ async def waiting_record_and_overrun(dut):
             await tb.wait(1)
     d.r_en.value = 0
     check(expected(dwell), (await tb.read()), "reads while working")
+
+
+def write_schedule(dwell, records, strobes):
+    """When each sum changes, by the timing rule of :func:`steps_needed` with the sequencer idle
+    at every strobe: ``(writes, counted)``, ``writes`` a list of ``(cycle, sum name, value)``
+    (the write cycle: the new value is in the memory from the next cycle on) and ``counted`` the
+    cycles from which ``count`` is 1, 2, ... Values from :func:`expected` of the records so far;
+    between its two writes ``sum_a`` holds the RLG term alone, ``C_{k-1} + diff * 2**16``."""
+    writes, counted = [], []
+    n, m = dwell["n"], dwell["m"]
+    for k in range(1, len(records)):
+        old, new = expected(dwell, records[:k]), expected(dwell, records[:k + 1])
+        rec, prev = records[k], records[k - 1]
+        diff = (rec["rlg_mark"] - prev["rlg_mark"] + 2**31) % 2**32 - 2**31
+        cycle = strobes[k] + 1
+        for (step, word), need in zip(STEP_WORDS, steps_needed(k, n, m, rec["bias_delta"])):
+            if need:
+                if word is not None:
+                    value = old[word] + (diff << 16) if step == "c_rlg" else new[word]
+                    writes.append((cycle + 2, word, value))
+                cycle += 3
+            else:
+                cycle += 1
+        assert new["sum_a"] == old["sum_a"] + (diff << 16) or rec["bias_delta"] != 0
+        counted.append(cycle)
+    return writes, counted
+
+
+@cocotb.test(skip=not REGISTERED)
+async def host_port_never_stalls(dut):
+    """registered_operand only (the host has its own read port): with a host read in most cycles
+    (random sums; the others without r_en, where r_data must hold), ``count`` steps exactly 1 +
+    its steps' cycles after each strobe (no read delays it), and every read returns the sum as
+    it was in the cycle of the read: the old value, whole, up to and including the cycle it is
+    written, the new one after, and 0 for a sum not written since start (though the memory still
+    holds the previous dwell's)."""
+    rng = random.Random(ACC_SEED + 6)
+    tb = AccTB(dut)
+    await tb.start()
+    d = dut
+    gap = LATENCY + 3
+    checked = 0
+    for n, m in [(6, 3), (5, 5), (7, 1), (4, 2), (9, 4)]:
+        dwell = clean_dwell(rng, n, m)
+        records = dwell["records"][:n + 1]
+        for rec in records[1:]:
+            rec["bias_delta"] = rng.choice([dwell["bias_cpr"], -dwell["bias_cpr"], 0])
+        await tb.start_dwell(dwell["n"], dwell["m"], dwell["k_fixed"], dwell["bias_cpr"])
+        # local cycle 0 is now (the cycle after start); strobes from cycle 2, gap cycles apart
+        strobes = [2 + i * gap for i in range(len(records))]
+        writes, counted = write_schedule(dwell, records, strobes)
+        values = {name: 0 for name in SUM_NAMES}     # the memory as the host sees it
+        shown = None                                  # what r_data must show now
+        for cycle in range(strobes[-1] + gap):
+            for when, word, value in writes:
+                if when == cycle - 1:
+                    values[word] = value
+            got = int(d.r_data.value)
+            assert shown is None or got == shown % 2**SUM_WIDTH, (n, m, cycle, got, shown)
+            count = sum(cycle >= c for c in counted)
+            assert int(d.count.value) == count, (n, m, cycle, int(d.count.value), count)
+            assert bool(int(d.done.value)) == (count == n), (n, m, cycle)
+            if cycle in strobes:
+                d.record.value = record_to_int(records[strobes.index(cycle)])
+            d.sample_valid.value = int(cycle in strobes)
+            if rng.random() < 0.8:
+                request = rng.randrange(len(SUM_NAMES))
+                d.r_en.value, d.r_sel.value = 1, request
+                shown = values[SUM_NAMES[request]]
+                checked += 1
+            else:
+                d.r_en.value, d.r_sel.value = 0, rng.randrange(len(SUM_NAMES))
+            await tb.wait(1)
+        d.r_en.value = d.sample_valid.value = 0
+        check(expected(dwell, records), (await tb.read()), f"host reads every cycle, N {n}")
+    dut._log.info("%d reads, each equal to the sum as of its cycle", checked)
