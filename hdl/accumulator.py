@@ -352,15 +352,20 @@ class MovingAverageAccumulator(wiring.Component):
             y, cin, split = y_r, cin_r, split_r
         res = Signal(W)
         if self.registered_operand:
+            # Each sum with a carry-in is one adder, (2x + c) + (2y + c) = 2 (x + y + c): written
+            # as x + y + c, Yosys chains a second adder (an incrementer) behind the first, and
+            # shares x + y between the two lanes of a carry-select pair.
+            def add(p, q, c):
+                return (Cat(c, p) + Cat(c, q))[1:]
             lanes = [(0, 32), (32, 64), (64, W)]
             l0 = Signal(33)
-            m.d.comb += l0.eq(x[:32] + y[:32] + cin)
+            m.d.comb += l0.eq(add(x[:32], y[:32], cin))
             carry = l0[32]
             outs = [l0[:32]]
             for i, (a, b) in enumerate(lanes[1:], 1):
                 plain = Signal(b - a + 1, name=f"lane{i}_0")
                 plus1 = Signal(b - a + 1, name=f"lane{i}_1")
-                m.d.comb += [plain.eq(x[a:b] + y[a:b]), plus1.eq(x[a:b] + y[a:b] + 1)]
+                m.d.comb += [plain.eq(x[a:b] + y[a:b]), plus1.eq(add(x[a:b], y[a:b], 1))]
                 c_in = Mux(split, cin, carry) if a == TIMEBASE_WIDTH else carry
                 picked = Signal(b - a + 1, name=f"lane{i}")
                 m.d.comb += picked.eq(Mux(c_in, plus1, plain))
