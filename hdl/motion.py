@@ -9,6 +9,9 @@ A move (``go``) has two parts:
    go are no more than the steps taken while accelerating: the ramp down mirrors the ramp up, so
    it reaches ``v_approach`` at about the last step, with one counter and one comparator and no
    multiplier. A short move brakes before reaching ``v_max`` (triangular profile).
+   What an NCO carry asks for is decided in the cycle of the carry, into flip-flops, and done
+   in the next cycle (so that nothing but a flip-flop follows the 32-bit phase adder): a step
+   edge shows two cycles after the carry.
 2. **Final approach**, closed loop: single steps at ``v_approach`` toward ``target`` while
    ``|target - position| > tolerance``; then SETTLING: after ``settle_ticks`` ticks in a row
    within tolerance the move is DONE (``settled``); leaving the tolerance restarts the approach.
@@ -170,11 +173,11 @@ class PlatformMotion(wiring.Component):
         ]
         vmax_w, vapp_w = Signal(signed(W + 1)), Signal(W + 1)
         m.d.comb += [vmax_w.eq(vmax1 << F), vapp_w.eq(vapp1 << F)]
-        vmax2, vapp2, vapp_top, acc2 = Signal(W), Signal(W), Signal(32), Signal(32)
+        vmax2, vapp2, acc2 = Signal(W), Signal(W), Signal(32)
         hi2 = Signal(signed(W + 2))      # ACCEL: inc >= hi2  <=>  inc + accel >= v_max
         lo2 = Signal(W + 1)              # DECEL: inc <= lo2  <=>  inc - accel <= v_approach
         m.d.sync += [
-            vmax2.eq(vmax_w), vapp2.eq(vapp_w), vapp_top.eq(vapp1), acc2.eq(acc1),
+            vmax2.eq(vmax_w), vapp2.eq(vapp_w), acc2.eq(acc1),
             hi2.eq(vmax_w - acc1), lo2.eq(vapp_w + acc1),
         ]
 
@@ -211,15 +214,30 @@ class PlatformMotion(wiring.Component):
         inc, phase = Signal(W), Signal(32)
         clamped = Signal()           # ACCEL reached v_max in the previous cycle: -> CRUISE
         remaining, n_acc = Signal(32), Signal(32)
+        rem_nz = Signal()            # remaining != 0, kept in a register of its own
+        want = Signal()
+        m.d.comb += want.eq(up ^ self.dir_invert)
+        # The NCO adds the top of ``inc`` in every state: outside ACCEL, CRUISE and DECEL
+        # ``inc`` holds the approach rate (see the ramp below).
         nco_sum = Signal(33)
-        m.d.comb += nco_sum.eq(phase + Mux(main, inc[F:], vapp_top))
+        m.d.comb += nco_sum.eq(phase + inc[F:])
         carry = nco_sum[32]
-        fire_main, app_carry, want = Signal(), Signal(), Signal()
-        m.d.comb += [
-            fire_main.eq(main & carry & (remaining != 0)),
-            app_carry.eq(in_approach & ~within & carry),
-            want.eq(up ^ self.dir_invert),
+        # What a carry asks for is decided in the cycle of the carry, into flip-flops, and done
+        # in the next cycle (unless a fault or ``stop`` comes then, or the state has changed):
+        # a main-move step, an approach step, or an approach turn (a carry that issues no
+        # step: ``dir`` changes and the NCO restarts). Only a flip-flop follows the NCO adder.
+        main_q, app_step_q, app_turn_q = Signal(), Signal(), Signal()
+        app_live = Signal()          # an approach cycle whose phase sum is kept
+        m.d.comb += app_live.eq(in_approach & ~within & ~app_turn_q)
+        m.d.sync += [
+            main_q.eq(main & rem_nz & carry),
+            app_step_q.eq(app_live & carry & (want == self.dir)),
+            app_turn_q.eq(app_live & carry & (want != self.dir)),
         ]
+        with m.If((main & rem_nz) | app_live):
+            m.d.sync += phase.eq(nco_sum[:32])
+        with m.Else():
+            m.d.sync += phase.eq(0)
 
         # --- faults ---
         timer = Signal(32)
@@ -237,9 +255,15 @@ class PlatformMotion(wiring.Component):
             level_causes.eq(Cat(0, 0, self.estop, self.drive_fault)),
             causes.eq(level_causes | Cat(timed_out_r & moving, not_following_r & moving)),
         ]
-        fire = Signal()
-        m.d.comb += fire.eq((fire_main | (app_carry & (want == self.dir)))
-                            & (causes == 0) & ~self.stop)
+        fire_ok, fire_main, fire, start_move = Signal(), Signal(), Signal(), Signal()
+        m.d.comb += [
+            fire_ok.eq((causes == 0) & ~self.stop),
+            fire_main.eq(main_q & main & fire_ok),
+            fire.eq(fire_main | (app_step_q & in_approach & fire_ok)),
+            # the state machine's ``go`` branch
+            start_move.eq(self.go & ((state == S.IDLE) | (state == S.DONE)) & (causes == 0)
+                          & ~self.stop),
+        ]
 
         # --- step pulse generator ---
         step_cnt = Signal(range(max(self.step_width, 2)))
@@ -253,11 +277,27 @@ class PlatformMotion(wiring.Component):
         with m.Else():
             m.d.sync += self.step.eq(0)
 
-        # --- the ramp: ``inc`` matters in ACCEL, CRUISE and DECEL only (the NCO adds
-        # ``vapp_top`` in the other states), so it is kept apart from the state machine's
-        # priorities: outside them it is preloaded with the approach rate the move starts
-        # from, in ACCEL and DECEL it ramps (also in a cycle in which a fault or stop leaves
-        # them: it is preloaded again from the next one). ``clamped`` is read in ACCEL only.
+        # --- the counters, kept apart from the state machine's priorities: the steps still to
+        # go and those taken while accelerating (loaded by ``go``, counted by the main move's
+        # steps), the ticks of the move (read only while moving: 1 in every other state).
+        with m.If(start_move):
+            m.d.sync += [remaining.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps)),
+                         rem_nz.eq(self.move_steps != 0), n_acc.eq(0)]
+        with m.Elif(fire_main):
+            m.d.sync += [remaining.eq(remaining - 1), rem_nz.eq(remaining != 1)]
+            with m.If(in_accel):
+                m.d.sync += n_acc.eq(n_acc + 1)
+        with m.If(~moving):
+            m.d.sync += timer.eq(1)
+        with m.Else():
+            m.d.sync += timer.eq(Mux(self.timeout_ticks == 0, 1, timer + 1))
+
+        # --- the ramp, kept apart from the state machine's priorities: outside ACCEL,
+        # CRUISE and DECEL ``inc`` is loaded with the approach rate (the rate of APPROACH and
+        # the one a move starts from), in ACCEL and DECEL it ramps (also in a cycle in which a
+        # fault or stop leaves them: it is loaded again from the next one). In the first
+        # cycle of APPROACH it still holds the last main-move rate. ``clamped`` is read in
+        # ACCEL only.
         ge_hi, le_lo = Signal(), Signal()
         m.d.comb += [ge_hi.eq(inc >= hi2), le_lo.eq(inc <= lo2)]
         m.d.sync += clamped.eq(in_accel & ge_hi)
@@ -271,7 +311,7 @@ class PlatformMotion(wiring.Component):
         # --- steps since the encoder last moved: read (registered, by ``not_following_r``)
         # only while moving, cleared when a move starts, so kept apart from the state
         # machine's priorities (in a cycle that leaves the moving states it may count once
-        # more). ``fire`` (late: after the NCO carry) only selects, never enters an adder.
+        # more).
         with m.If(~moving):
             m.d.sync += follow_cnt.eq(0)
         with m.Elif(moved | (self.follow_steps == 0)):
@@ -294,38 +334,25 @@ class PlatformMotion(wiring.Component):
         with m.Elif(self.stop):
             with m.If(state != S.IDLE):
                 m.d.sync += [*goto(S.IDLE), self.enable.eq(0)]
-        with m.Elif(self.go & ((state == S.IDLE) | (state == S.DONE))):
-            m.d.sync += [
-                *goto(S.ACCEL), self.enable.eq(1), self.settled.eq(0),
-                remaining.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps)),
-                phase.eq(0), n_acc.eq(0), self.steps_issued.eq(0), timer.eq(1),
-            ]
+        with m.Elif(start_move):
+            m.d.sync += [*goto(S.ACCEL), self.enable.eq(1), self.settled.eq(0),
+                         self.steps_issued.eq(0)]
             with m.If(self.move_steps != 0):
                 m.d.sync += self.dir.eq((self.move_steps > 0) ^ self.dir_invert)
         with m.Else():
-            with m.If(moving):
-                m.d.sync += timer.eq(Mux(self.timeout_ticks == 0, 1, timer + 1))
             with m.Switch(state):
                 with m.Case(S.ACCEL, S.CRUISE, S.DECEL):
-                    m.d.sync += phase.eq(nco_sum[:32])
-                    with m.If(fire_main):
-                        m.d.sync += remaining.eq(remaining - 1)
-                        with m.If(state == S.ACCEL):
-                            m.d.sync += n_acc.eq(n_acc + 1)
-                    with m.If(remaining == 0):
-                        m.d.sync += [*goto(S.APPROACH), phase.eq(0)]
+                    with m.If(~rem_nz):
+                        m.d.sync += goto(S.APPROACH)
                     with m.Elif((state != S.DECEL) & (remaining <= n_acc)):
                         m.d.sync += goto(S.DECEL)
                     with m.Elif((state == S.ACCEL) & clamped):
                         m.d.sync += goto(S.CRUISE)
                 with m.Case(S.APPROACH):
                     with m.If(within):
-                        m.d.sync += [*goto(S.SETTLING), settle_rem.eq(self.settle_ticks),
-                                     phase.eq(0)]
-                    with m.Else():
-                        m.d.sync += phase.eq(nco_sum[:32])
-                        with m.If(app_carry & (want != self.dir)):
-                            m.d.sync += [self.dir.eq(want), phase.eq(0)]
+                        m.d.sync += [*goto(S.SETTLING), settle_rem.eq(self.settle_ticks)]
+                    with m.Elif(app_turn_q):
+                        m.d.sync += self.dir.eq(~self.dir)
                 with m.Case(S.SETTLING):
                     with m.If(~within):
                         m.d.sync += goto(S.APPROACH)

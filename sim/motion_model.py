@@ -74,13 +74,15 @@ class MotionModel:
         self.tick = 0
         # configuration pipeline, error pipeline
         self.vmax1 = self.vapp1 = self.acc1 = 0
-        self.vmax2 = self.vapp2 = self.vapp_top = self.acc2 = self.hi2 = self.lo2 = 0
+        self.vmax2 = self.vapp2 = self.acc2 = self.hi2 = self.lo2 = 0
         self.error = self.within = self.up = self.pos_prev = 0
         # controller
         self.state = S.IDLE
         self.step_out = self.dir = self.enable = self.settled = 0
         self.step_cnt = self.steps_issued = self.fault = self.fault_cause = 0
         self.inc = self.phase = self.remaining = self.n_acc = self.clamped = 0
+        # a carry's decisions, done in the next cycle: main step, approach step, approach turn
+        self.main_q = self.app_step_q = self.app_turn_q = 0
         self.timer = self.follow_cnt = self.settle_rem = 0
         self.timed_out_r = self.not_following_r = 0
         self._unsettled = 2         # cycles until the pipelines follow the inputs
@@ -119,20 +121,29 @@ class MotionModel:
         """One clock cycle with these strobes; ``levels`` update the held inputs first."""
         self.set(**levels)
         x, st, F = self.x, self.state, self.F
-        main = st in _MAIN
-        top = (self.inc >> F) if main else self.vapp_top
-        nco = self.phase + top
+        main, appr, moving = st in _MAIN, st == S.APPROACH, st in _MOVING
+        nco = self.phase + (self.inc >> F)
         carry, nco = nco >> 32, nco & M32
-        fire_main = main and carry and self.remaining != 0
-        app_carry = st == S.APPROACH and not self.within and carry
         want = self.up ^ x["dir_invert"]
+        rem_nz = self.remaining != 0
+        app_live = appr and not self.within and not self.app_turn_q
         level_causes = (MOT_CAUSE_ESTOP if x["estop"] else 0) | \
                        (MOT_CAUSE_DRIVE if x["drive_fault"] else 0)
         causes = self._causes()
         flags = self._flags_next()
-        fire = bool((fire_main or (app_carry and want == self.dir)) and not causes and not stop)
+        fire_ok = not causes and not stop
+        fire_main = bool(self.main_q and main and fire_ok)
+        fire = bool(fire_main or (self.app_step_q and appr and fire_ok))
+        start_move = bool(go and st in (S.IDLE, S.DONE) and not causes and not stop)
         moved = x["position"] != self.pos_prev
         inc_ge_hi, inc_le_lo = self.inc >= self.hi2, self.inc <= self.lo2
+        rem0, n_acc0, clamped0, turn0 = self.remaining, self.n_acc, self.clamped, self.app_turn_q
+
+        # the carry's decisions and the NCO phase
+        self.main_q = int(main and rem_nz and carry)
+        self.app_step_q = int(app_live and carry and want == self.dir)
+        self.app_turn_q = int(app_live and carry and want != self.dir)
+        self.phase = nco if (main and rem_nz) or app_live else 0
 
         # step pulse generator
         if st == S.FAULT or causes:
@@ -144,6 +155,28 @@ class MotionModel:
             self.step_cnt -= 1
         else:
             self.step_out = 0
+
+        # counters, ramp, follow counter (outside the state machine's priorities)
+        if start_move:
+            self.remaining, self.n_acc = abs(x["move_steps"]) & M32, 0
+        elif fire_main:
+            self.remaining -= 1
+            if st == S.ACCEL:
+                self.n_acc += 1
+        self.timer = 1 if not moving or x["timeout_ticks"] == 0 else (self.timer + 1) & M32
+        self.clamped = int(st == S.ACCEL and inc_ge_hi)
+        if not main:
+            self.inc = self.vapp2
+        elif st == S.ACCEL:
+            self.inc = self.vmax2 if inc_ge_hi else self.inc + self.acc2
+        elif st == S.DECEL:
+            self.inc = self.vapp2 if inc_le_lo else self.inc - self.acc2
+        if not moving:
+            self.follow_cnt = 0
+        elif moved or x["follow_steps"] == 0:
+            self.follow_cnt = int(fire)
+        elif fire:
+            self.follow_cnt = (self.follow_cnt + 1) & 0xFFFF
 
         # state machine
         if st == S.FAULT:
@@ -159,51 +192,30 @@ class MotionModel:
         elif stop:
             if st != S.IDLE:
                 self.state, self.enable = S.IDLE, 0
-        elif go and st in (S.IDLE, S.DONE):
+        elif start_move:
             ms = x["move_steps"]
-            self.state, self.enable, self.settled = S.ACCEL, 1, 0
-            self.remaining, self.inc, self.phase, self.n_acc = abs(ms) & M32, self.vapp2, 0, 0
-            self.steps_issued, self.timer, self.follow_cnt, self.clamped = 0, 1, 0, 0
+            self.state, self.enable, self.settled, self.steps_issued = S.ACCEL, 1, 0, 0
             if ms:
                 self.dir = int(ms > 0) ^ x["dir_invert"]
-        else:
-            if st in _MOVING:
-                self.timer = 1 if x["timeout_ticks"] == 0 else (self.timer + 1) & M32
-                base = 0 if moved or x["follow_steps"] == 0 else self.follow_cnt
-                self.follow_cnt = (base + fire) & 0xFFFF
-            if main:
-                rem0, n_acc0 = self.remaining, self.n_acc
-                self.phase = nco
-                if fire_main:
-                    self.remaining -= 1
-                    if st == S.ACCEL:
-                        self.n_acc += 1
-                clamped0 = self.clamped
-                if st == S.ACCEL:
-                    self.inc = self.vmax2 if inc_ge_hi else self.inc + self.acc2
-                    self.clamped = int(inc_ge_hi)
-                elif st == S.DECEL:
-                    self.inc = self.vapp2 if inc_le_lo else self.inc - self.acc2
-                if rem0 == 0:
-                    self.state, self.phase = S.APPROACH, 0
-                elif st != S.DECEL and rem0 <= n_acc0:
-                    self.state = S.DECEL
-                elif st == S.ACCEL and clamped0:
-                    self.state = S.CRUISE
-            elif st == S.APPROACH:
-                if self.within:
-                    self.state, self.settle_rem, self.phase = S.SETTLING, x["settle_ticks"], 0
-                else:
-                    self.phase = nco
-                    if app_carry and want != self.dir:
-                        self.dir, self.phase = want, 0
-            elif st == S.SETTLING:
-                if not self.within:
-                    self.state = S.APPROACH
-                elif self.settle_rem <= 1:
-                    self.state, self.settled = S.DONE, 1
-                else:
-                    self.settle_rem -= 1
+        elif main:
+            if rem0 == 0:
+                self.state = S.APPROACH
+            elif st != S.DECEL and rem0 <= n_acc0:
+                self.state = S.DECEL
+            elif st == S.ACCEL and clamped0:
+                self.state = S.CRUISE
+        elif appr:
+            if self.within:
+                self.state, self.settle_rem = S.SETTLING, x["settle_ticks"]
+            elif turn0:
+                self.dir ^= 1
+        elif st == S.SETTLING:
+            if not self.within:
+                self.state = S.APPROACH
+            elif self.settle_rem <= 1:
+                self.state, self.settled = S.DONE, 1
+            else:
+                self.settle_rem -= 1
 
         # pipelines (from the values before this edge)
         self.timed_out_r, self.not_following_r = flags
@@ -211,7 +223,7 @@ class MotionModel:
         self.within, self.up = int(-tol <= self.error <= tol), int(self.error >= 0)
         self.error, self.pos_prev = _wrap32(x["target"] - x["position"]), x["position"]
         F_ = self.F
-        self.vmax2, self.vapp2, self.vapp_top = self.vmax1 << F_, self.vapp1 << F_, self.vapp1
+        self.vmax2, self.vapp2 = self.vmax1 << F_, self.vapp1 << F_
         self.acc2 = self.acc1
         self.hi2, self.lo2 = (self.vmax1 << F_) - self.acc1, (self.vapp1 << F_) + self.acc1
         self.vmax1, self.vapp1 = min(x["v_max"], self.cap), min(x["v_approach"], self.cap)
@@ -231,7 +243,7 @@ class MotionModel:
         tol = x["tolerance"]
         return (self.vmax1 == vmax1 and self.vapp1 == vapp1 and self.acc1 == x["accel"]
                 and self.vmax2 == vmax1 << F and self.vapp2 == vapp1 << F
-                and self.vapp_top == vapp1 and self.acc2 == x["accel"]
+                and self.acc2 == x["accel"]
                 and self.hi2 == (vmax1 << F) - x["accel"] and self.lo2 == (vapp1 << F) + x["accel"]
                 and self.error == err and self.within == int(-tol <= err <= tol)
                 and self.up == int(err >= 0) and self.pos_prev == x["position"])
@@ -249,7 +261,7 @@ class MotionModel:
         """Index (0-based) of the first of the next ``limit`` cycles with an NCO carry, or None."""
         need = (1 << 32) - self.phase
         if self.state not in _MAIN:
-            top = self.vapp_top
+            top = self.inc >> self.F
             n = -(-need // top) if top else None
             return n - 1 if n is not None and n <= limit else None
         if limit <= 0 or self._ramp_sum(limit) < need:
@@ -284,8 +296,11 @@ class MotionModel:
             return 0
         if st == S.FAULT:
             return limit if self.fault_cause | self._causes() == self.fault_cause else 0
-        if self._causes() or any(self._flags_next()):
+        if self._causes() or any(self._flags_next()) or \
+                self.main_q or self.app_step_q or self.app_turn_q:
             return 0
+        if st not in _MAIN and self.inc != self.vapp2:
+            return 0                      # the increment is loaded in the next cycle
         if st not in _MOVING:
             return limit
         if x["timeout_ticks"]:
@@ -322,7 +337,14 @@ class MotionModel:
                 self.step_out = self.step_cnt = 0
             else:
                 self.step_cnt -= n
-        if st in _MOVING:
+        self.clamped = 0                  # quiet ACCEL cycles stay below v_max
+        if st not in _MAIN:
+            self.inc = self.vapp2
+        if st not in _MAIN and st != S.APPROACH:
+            self.phase = 0
+        if st not in _MOVING:
+            self.timer, self.follow_cnt = 1, 0
+        else:
             self.timer = 1 if x["timeout_ticks"] == 0 else self.timer + n
             if x["follow_steps"] == 0:
                 self.follow_cnt = 0
@@ -333,7 +355,7 @@ class MotionModel:
                 elif st == S.DECEL:
                     self.inc -= n * self.acc2
             elif st == S.APPROACH:
-                self.phase += n * self.vapp_top
+                self.phase += n * (self.inc >> self.F)
             elif st == S.SETTLING:
                 self.settle_rem -= n
         self.tick += n

@@ -215,8 +215,10 @@ def pulse_widths(tb):
 def ramp_phase(rises, t0, v0, accel, cycles):
     """Kinematics of a ramp that starts in cycle ``t0`` at increment ``v0`` and changes by
     ``accel`` (2**-F units, signed) per cycle: after ``n`` cycles the NCO has integrated
-    ``s(n) = (v0*n + accel/2**F * n*(n-1)/2) / 2**32`` steps, so with a start phase ``p`` the
-    ``j``-th step edge ``r_j`` satisfies ``s(r_j - 1 - t0) < j - p <= s(r_j - t0)``. Returns the
+    ``s(n) = (v0*n + accel/2**F * n*(n-1)/2) / 2**32`` steps; a step edge shows two cycles
+    after the cycle whose sum carries (the carry is registered, then the pulse), so with a
+    start phase ``p`` the ``j``-th step edge ``r_j`` satisfies
+    ``s(r_j - 2 - t0) < j - p <= s(r_j - 1 - t0)``. Returns the
     interval of start phases consistent with every edge in the first ``cycles`` cycles (empty:
     the edges do not follow the ramp). Exact up to the NCO's truncation of the increment's
     fractional bits (< 1e-6 step here)."""
@@ -226,7 +228,7 @@ def ramp_phase(rises, t0, v0, accel, cycles):
     for j, r in enumerate(rises, 1):
         if r - t0 > cycles:
             break
-        lo, hi, used = max(lo, j - s(r - t0)), min(hi, j - s(r - 1 - t0)), j
+        lo, hi, used = max(lo, j - s(r - 1 - t0)), min(hi, j - s(r - 2 - t0)), j
     return lo, hi, used
 
 

@@ -99,11 +99,11 @@ def test_model_fast_path_matches_steps(seed):
     settling, timeouts) gives the same output trace."""
     rng = random.Random(2000 + seed)
     w, f = (MOT_STEP_WIDTH, MOT_ACCEL_FRAC) if seed % 2 else (3, 16)
-    levels, events, trace, bookkeeping = closed_loop_stepped(rng, 40_000, step_width=w,
+    levels, events, trace, bookkeeping = closed_loop_stepped(rng, 80_000, step_width=w,
                                                              accel_frac=f)
     assert bookkeeping
     fast = MotionModel(step_width=w, accel_frac=f, **levels)
-    assert fast.run(events, 40_000) == trace
+    assert fast.run(events, 80_000) == trace
     kinds = {name for _, name, _ in trace}
     assert {"step", "dir", "state", "fault", "fault_cause", "steps_issued"} <= kinds
     states = {v for _, name, v in trace if name == "state"}
