@@ -39,7 +39,8 @@ class RevolutionLatch(wiring.Component):
     lookahead : bool
         Work out whether the next phase is at the mark from the present phase and registered
         constants, so that no comparator follows the phase arithmetic (for fast clocks);
-        without it the next phase is compared (fewer logic cells). Same behaviour.
+        without it the next phase is compared (fewer logic cells). Same behaviour, except that
+        the constants follow ``bias_cpr`` and ``mark_pos`` two cycles late instead of one.
 
     Ports
     -----
@@ -131,13 +132,18 @@ class RevolutionLatch(wiring.Component):
         before_mark_in = Mux(self.mark_pos == 0, self.bias_cpr - 1, self.mark_pos - 1)
         last_in = self.bias_cpr - 1
         if self.lookahead:
+            # two stages: the inputs' first derivations, registered; the constants from those
+            # (they follow the inputs two cycles late)
+            bm1, last1, mark1 = Signal(PHASE_WIDTH), Signal(PHASE_WIDTH), Signal(PHASE_WIDTH)
+            m.d.sync += [bm1.eq(before_mark_in), last1.eq(last_in), mark1.eq(self.mark_pos)]
+            before_mark_in, last_in, mark_in = bm1, last1, mark1
             derived = {
                 "before_mark_m1": before_mark_in - 1, "before_mark_p1": before_mark_in + 1,
-                "mark": self.mark_pos, "mark_m1": self.mark_pos - 1, "mark_p1": self.mark_pos + 1,
+                "mark": mark_in, "mark_m1": mark_in - 1, "mark_p1": mark_in + 1,
             }
             flags = {
-                "last_is_before_mark": last_in == before_mark_in, "last_is_mark": last_in == self.mark_pos,
-                "zero_is_before_mark": before_mark_in == 0, "zero_is_mark": self.mark_pos == 0,
+                "last_is_before_mark": last_in == before_mark_in, "last_is_mark": last_in == mark_in,
+                "zero_is_before_mark": before_mark_in == 0, "zero_is_mark": mark_in == 0,
             }
             consts = {}
             for name, value in {**derived, **flags}.items():

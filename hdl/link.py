@@ -334,7 +334,14 @@ class Link(wiring.Component):
         # records: bytes picked from the FIFO's output, which holds still until popped
         rec_src = stream.Signature(CONTENT_LAYOUT).create()
         rec_idx = Signal(range(3 + RECORD_BYTES))
-        rec_last = rec_idx == 2 + RECORD_BYTES
+        last_idx = 2 + RECORD_BYTES
+        if self.pick_ahead:
+            # the index after rec_idx (wrapping) and whether rec_idx is the last, in registers
+            # of their own, so that the byte multiplexers' selects come from flip-flops
+            rec_idx1 = Signal(range(3 + RECORD_BYTES), init=1)
+            rec_last = Signal()
+        else:
+            rec_last = rec_idx == last_idx
         rec_bytes = Cat(Const(PROTOCOL_VERSION, 8), Const(FrameType.RECORD, 8), Const(0, 8),
                         self.records.payload.as_value())
         advance = rec_src.valid & rec_src.ready
@@ -353,16 +360,18 @@ class Link(wiring.Component):
             # this index and that of the next; the next cycle takes one by whether this one
             # advanced. (The first three bytes are constants, so a record that has just come
             # is read from the FIFO's output only from the cycle after, when it holds still.)
-            idx_next = Mux(rec_last, 0, rec_idx + 1)
             this_byte, next_byte, advanced = Signal(8), Signal(8), Signal()
             m.d.sync += [this_byte.eq(rec_bytes.word_select(rec_idx, 8)),
-                         next_byte.eq(rec_bytes.word_select(idx_next, 8)),
+                         next_byte.eq(rec_bytes.word_select(rec_idx1, 8)),
                          advanced.eq(advance)]
             m.d.comb += rec_src.payload.data.eq(Mux(advanced, next_byte, this_byte))
         else:
             m.d.comb += rec_src.payload.data.eq(rec_bytes.word_select(rec_idx, 8))
         with m.If(advance):
             m.d.sync += rec_idx.eq(Mux(rec_last, 0, rec_idx + 1))
+            if self.pick_ahead:
+                m.d.sync += [rec_idx1.eq(Mux(rec_idx1 == last_idx, 0, rec_idx1 + 1)),
+                             rec_last.eq(rec_idx1 == last_idx)]
         m.submodules.fault_src = fault_src = _ShiftSource(3 + 4)
         fault_pending = Signal()
         fault_value = Signal(32)
