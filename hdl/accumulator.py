@@ -392,11 +392,13 @@ class MovingAverageAccumulator(wiring.Component):
                              rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))]
 
         def to_next_step():
+            """step <- step + 1 (the last wraps to prev); on the fast path its word with it."""
             m.d.sync += step.eq(step + 1)
             if fast:
                 m.d.sync += addr.eq(addr_next)
 
         def to_prev_step():
+            """step <- prev; on the fast path its word (the previous mark) with it."""
             m.d.sync += step.eq(S["prev"])
             if fast:
                 m.d.sync += addr.eq(prev_addr)
