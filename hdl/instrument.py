@@ -164,11 +164,15 @@ class Instrument(wiring.Component):
             m.d.sync += [acc_armed.eq(0), acc_first_seq.eq(core.mark_record.seq)]
 
         # --- faults: FAULT_STATUS, and a FAULT frame whenever a fault appears ---
-        lost_last = Signal.like(core.lost_total)
+        # ``record_lost``: the lost-record total has changed since the last fault event. The
+        # total moves by at most one per cycle, so its lowest bit's toggle shows every change;
+        # ``lost_held`` keeps the flag up until a fault event (no 32-bit comparator).
+        lost_bit_q, lost_held = Signal(), Signal()
         record_lost = Signal()
         fault_status = Signal(32)
+        m.d.sync += lost_bit_q.eq(core.lost_total[0])
         m.d.comb += [
-            record_lost.eq(core.lost_total != lost_last),
+            record_lost.eq((core.lost_total[0] != lost_bit_q) | lost_held),
             fault_status.eq(Cat(seq.fault, motion.fault, inputs["estop"], inputs["plat_fault"],
                                 inputs["bias_fault"], record_lost)),
         ]
@@ -179,8 +183,7 @@ class Instrument(wiring.Component):
             event.eq((fault_status[:6] & ~fault_prev).any()),
             link.fault_event.eq(event), link.fault_status.eq(fault_status),
         ]
-        with m.If(event):
-            m.d.sync += lost_last.eq(core.lost_total)
+        m.d.sync += lost_held.eq(record_lost & ~event)
 
         # --- status registers ---
         status = {

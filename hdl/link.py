@@ -137,7 +137,7 @@ class Link(wiring.Component):
         word = Signal(32)
         bus_addr = Signal(range(regs.size + MAX_BURST))   # register address of word k
         k = Signal(range(MAX_BURST + 1)) # words done
-        nb = Signal(3)                   # bytes of the current word done
+        nb = Signal(3)                   # cycles (WRITE_FETCH) or bytes (READ_DATA) of the word done
         out_len = Signal(9)              # response bytes written
         err_code = Signal(8)
         send_len = Signal(9)
@@ -145,6 +145,10 @@ class Link(wiring.Component):
         send_busy = Signal()
 
         m.d.comb += [rx_r.addr.eq(rd_idx), tx_w.addr.eq(out_len)]
+        # the receive buffer's read data passes a register (the block RAM's clock-to-out then
+        # ends in a flip-flop): byte ``a`` is on ``rx_byte`` two cycles after ``rd_idx`` = a
+        rx_byte = Signal(8)
+        m.d.sync += rx_byte.eq(rx_r.data)
         # the register bus leaves through one register stage (its decode then starts from
         # flip-flops): reads and writes reach the register file one cycle after the executor
         bus = wiring.Signature({"addr": Out(range(regs.size)), "r_en": Out(1), "w_en": Out(1),
@@ -168,10 +172,10 @@ class Link(wiring.Component):
                                  out_len.eq(0), k.eq(0), nb.eq(0)]
                     m.next = "HEADER"
             with m.State("HEADER"):
-                # the read port answers one cycle later: byte rd_idx - 1 is on rx_r.data
+                # byte rd_idx - 2 is on rx_byte
                 m.d.sync += rd_idx.eq(rd_idx + 1)
-                with m.If(rd_idx != 0):
-                    m.d.sync += [hdr.eq(Cat(hdr[8:], rx_r.data)), got.eq(got + 1)]
+                with m.If(rd_idx >= 2):
+                    m.d.sync += [hdr.eq(Cat(hdr[8:], rx_byte)), got.eq(got + 1)]
                 with m.If(got == 5):
                     m.next = "CHECK"
             with m.State("CHECK"):
@@ -228,12 +232,13 @@ class Link(wiring.Component):
                     m.next = "ERROR"
 
             with m.State("WRITE_FETCH"):
-                # four data bytes of word k from the buffer (one cycle of read latency)
+                # four data bytes of word k from the buffer (two cycles of read latency: the
+                # byte of address rd_idx is on rx_byte when nb has advanced by two)
                 m.d.sync += [rd_idx.eq(rd_idx + 1), nb.eq(nb + 1)]
-                with m.If(nb != 0):
-                    m.d.sync += word.eq(Cat(word[8:], rx_r.data))
-                with m.If(nb == 4):
-                    m.d.sync += [rd_idx.eq(rd_idx), nb.eq(0)]
+                with m.If(nb >= 2):
+                    m.d.sync += word.eq(Cat(word[8:], rx_byte))
+                with m.If(nb == 5):
+                    m.d.sync += [rd_idx.eq(rd_idx - 1), nb.eq(0)]
                     m.next = "WRITE_WORD"
             with m.State("WRITE_WORD"):
                 m.d.comb += [bus.addr.eq(bus_addr), bus.w_en.eq(1), bus.w_data.eq(word)]

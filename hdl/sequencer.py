@@ -118,9 +118,17 @@ class BiasSequencer(wiring.Component):
             turns_eff.eq(Mux(self.turns == 0, 1, self.turns)),
         ]
 
-        def enter_fault():
+        def enter_fault(c):
             m.d.sync += [state.eq(SeqState.FAULT), self.motor_en.eq(0), self.fault.eq(1),
-                         self.fault_cause.eq(self.fault_cause | causes)]
+                         self.fault_cause.eq(self.fault_cause | c)]
+
+        # Ticks since the last mark: read only while running, so kept apart from the state
+        # machine's priorities (1 in every other state, so a run starts from 1), and no
+        # enable waits for the timeout comparator.
+        with m.If(running):
+            m.d.sync += timer.eq(Mux(self.mark | (self.mark_timeout == 0), 1, timer + 1))
+        with m.Else():
+            m.d.sync += timer.eq(1)
 
         with m.Switch(state):
             with m.Case(SeqState.FAULT):
@@ -138,7 +146,7 @@ class BiasSequencer(wiring.Component):
                 # timeout's wide comparator then lies on no path into the reversal logic.
                 with m.If(self.mark):
                     with m.If(level_causes != 0):
-                        enter_fault()
+                        enter_fault(level_causes)
                     with m.Elif(self.stop):
                         m.d.sync += [state.eq(SeqState.IDLE), self.motor_en.eq(0)]
                     with m.Else():
@@ -154,20 +162,17 @@ class BiasSequencer(wiring.Component):
                             with m.Else():
                                 m.d.sync += self.turn.eq(self.turn + 1)
                 with m.Elif(causes != 0):
-                    enter_fault()
+                    enter_fault(causes)
                 with m.Elif(self.stop):
                     m.d.sync += [state.eq(SeqState.IDLE), self.motor_en.eq(0)]
-                # Ticks since the last mark: read only while running (``start`` sets it to 1),
-                # so it counts regardless of the priorities above, and its enable does not wait
-                # for the timeout comparator.
-                m.d.sync += timer.eq(Mux(self.mark | (self.mark_timeout == 0), 1, timer + 1))
 
             with m.Default():       # IDLE (and any unused encoding)
-                with m.If(causes != 0):
-                    enter_fault()
+                # not running: no timeout, the causes are the levels alone
+                with m.If(level_causes != 0):
+                    enter_fault(level_causes)
                 with m.Elif(self.start & ~self.stop):
                     m.d.sync += [state.eq(SeqState.FORWARD), self.motor_en.eq(1),
-                                 self.motor_dir.eq(1), self.turn.eq(0), timer.eq(1)]
+                                 self.motor_dir.eq(1), self.turn.eq(0)]
                 with m.Elif(state != SeqState.IDLE):
                     m.d.sync += state.eq(SeqState.IDLE)
         return m
