@@ -76,9 +76,10 @@ FMAX_GOAL = {"bringup": 1.2, "instrument": 1.0}
 #: entry written in the same cycle. Marking a read-write collision "don't care" on its read port
 #: tells Yosys so; otherwise Yosys emulates read-before-write with a flip-flop pair and a
 #: multiplexer per bit around the block RAM (for the 384-bit record FIFO, about 1200 iCE40 logic
-#: cells). (The accumulator's memory is also named ``storage``; its sequencer never reads the word
-#: it writes, and a host read of that word holds the write back. Its asynchronous read port, on
-#: the ECP5, has no collisions to mark: only clocked read ports are selected.)
+#: cells). (The accumulator's memory is also named ``storage``. On the iCE40 its one clocked read
+#: port serves the sequencer, which never reads the word it writes, and the host, whose read of
+#: that word holds the write back. On the ECP5 both its read ports are asynchronous (LUT RAM), so
+#: there is nothing to mark: only clocked read ports are selected.)
 YOSYS_AFTER_READ = [r"setparam -set COLLISION_X_MASK 1'1 t:$memrd_v2 r:MEMID=\storage %i "
                     r"r:CLK_ENABLE=1 %i"]
 

@@ -41,7 +41,8 @@ class Deframer(wiring.Component):
     hold : In(1)
         The executor owns the buffer.
     frame_valid : Out(1)
-        Strobe: a good frame of ``frame_len`` content bytes (CRC included) is in the buffer.
+        Strobe: a good frame of ``frame_len`` content bytes (CRC included) is in the buffer
+        (two cycles after its closing flag was on ``rx``).
     frame_len : Out(9)
     frames_ok, crc_errors, framing_errors, busy_drops : Out(32)
         Wrapping counters of good frames, frames with a bad CRC, frames too short / too long /
@@ -70,20 +71,34 @@ class Deframer(wiring.Component):
         m.d.comb += [self.rx.ready.eq(1), byte.eq(Mux(escaped, self.rx.payload ^ ESC_XOR, self.rx.payload))]
         m.d.sync += [self.frame_valid.eq(0), self.buf_en.eq(0)]
 
+        # A flag ends the frame: its checks go into registers, and the verdict (a counter, or
+        # ``frame_valid``) follows in the next cycle, so that no comparator feeds the counters'
+        # enables. (Bytes come at most one per cycle; a flag in the verdict's cycle is judged in
+        # the cycle after.)
+        end, end_idle, end_framing, end_crc = Signal(), Signal(), Signal(), Signal()
+        end_len = Signal(9)
+        m.d.sync += end.eq(0)
+        with m.If(end):
+            with m.If(end_idle):
+                pass                                                # idle fill
+            with m.Elif(end_framing):
+                m.d.sync += self.framing_errors.eq(self.framing_errors + 1)
+            with m.Elif(end_crc):
+                m.d.sync += self.crc_errors.eq(self.crc_errors + 1)
+            with m.Elif(self.hold):
+                m.d.sync += self.busy_drops.eq(self.busy_drops + 1)
+            with m.Else():
+                m.d.sync += [self.frames_ok.eq(self.frames_ok + 1),
+                             self.frame_valid.eq(1), self.frame_len.eq(end_len)]
+
         with m.If(self.rx.valid):
             with m.If(self.rx.payload == FLAG):
-                m.d.sync += [length.eq(0), escaped.eq(0), bad.eq(0), crc.eq(0xFFFF)]
-                with m.If((length == 0) & ~bad & ~escaped):
-                    pass                                            # idle fill
-                with m.Elif(bad | escaped | (length < MIN_CONTENT) | (length > MAX_CONTENT)):
-                    m.d.sync += self.framing_errors.eq(self.framing_errors + 1)
-                with m.Elif(crc != 0):
-                    m.d.sync += self.crc_errors.eq(self.crc_errors + 1)
-                with m.Elif(self.hold):
-                    m.d.sync += self.busy_drops.eq(self.busy_drops + 1)
-                with m.Else():
-                    m.d.sync += [self.frames_ok.eq(self.frames_ok + 1),
-                                 self.frame_valid.eq(1), self.frame_len.eq(length)]
+                m.d.sync += [length.eq(0), escaped.eq(0), bad.eq(0), crc.eq(0xFFFF),
+                             end.eq(1), end_len.eq(length),
+                             end_idle.eq((length == 0) & ~bad & ~escaped),
+                             end_framing.eq(bad | escaped | (length < MIN_CONTENT)
+                                            | (length > MAX_CONTENT)),
+                             end_crc.eq(crc != 0)]
             with m.Elif(~escaped & (self.rx.payload == ESC)):
                 m.d.sync += escaped.eq(1)
             with m.Else():

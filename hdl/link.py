@@ -17,7 +17,7 @@ from .record import RECORD_LAYOUT, RECORD_BYTES
 from .registers import REGISTERS
 from .regfile import READ_LATENCY
 
-assert READ_LATENCY == 3, "the executor's READ_WAIT states assume a read latency of 3"
+assert READ_LATENCY == 4, "the executor's READ_WAIT states assume a read latency of 4"
 
 __all__ = ["Link"]
 
@@ -60,7 +60,7 @@ class Link(wiring.Component):
     tx : Out(stream.Signature(8))
         Bytes to the UART transmitter.
     addr, r_en, r_data, w_en, w_data
-        Register bus (see :class:`hdl.regfile.RegisterFile`; read data three cycles after r_en),
+        Register bus (see :class:`hdl.regfile.RegisterFile`; read data four cycles after r_en),
         driven from registers.
     records : In(stream.Signature(RECORD_LAYOUT))
         Latched records; taken and sent as RECORD frames while ``stream_enable`` is high.
@@ -264,11 +264,13 @@ class Link(wiring.Component):
                 m.d.comb += [bus.addr.eq(bus_addr), bus.r_en.eq(1)]
                 m.d.sync += [nb.eq(0), bus_addr.eq(bus_addr + 1)]
                 m.next = "READ_WAIT"
-            with m.State("READ_WAIT"):   # the bus register, then READ_LATENCY (3) cycles
+            with m.State("READ_WAIT"):   # the bus register, then READ_LATENCY (4) cycles
                 m.next = "READ_WAIT2"
             with m.State("READ_WAIT2"):
                 m.next = "READ_WAIT3"
             with m.State("READ_WAIT3"):
+                m.next = "READ_WAIT4"
+            with m.State("READ_WAIT4"):
                 m.next = "READ_DATA"
             with m.State("READ_DATA"):
                 with m.If(nb == 0):

@@ -16,7 +16,7 @@ from .registers import REGISTERS, Access
 __all__ = ["RegisterFile", "port_name", "READ_LATENCY"]
 
 #: Cycles from ``r_en`` to ``r_data``.
-READ_LATENCY = 3
+READ_LATENCY = 4
 
 
 def port_name(reg):
@@ -32,7 +32,7 @@ class RegisterFile(wiring.Component):
     addr : In(range(regs.size))
         Word address.
     r_en : In(1)
-        Read strobe: ``r_data`` holds the word three cycles later (:data:`READ_LATENCY`). Reading the first word of a wide
+        Read strobe: ``r_data`` holds the word four cycles later (:data:`READ_LATENCY`). Reading the first word of a wide
         ``ro`` register latches its other words in the (single, shared) shadow, which later reads
         of that register return until the first word of another wide register is read.
     r_data : Out(32)
@@ -44,11 +44,11 @@ class RegisterFile(wiring.Component):
     External read (only with ``external``, a tuple of ``ro`` register names)
     ------------------------------------------------------------------------
     ext_r_en, ext_r_sel : Out(1), Out(range(len(external)))
-        A word of ``external[ext_r_sel]`` is read (registered: the cycle after ``r_en``).
+        A word of ``external[ext_r_sel]`` is read (registered: two cycles after ``r_en``).
     ext_r_data : In(32 * words)
         That register's whole value, the cycle after ``ext_r_en``. The shadow takes its other
         words then, so a later word of it is to be read at least two cycles after the first
-        (the link reads one word in six cycles).
+        (the link reads one word in nine cycles).
     """
 
     def __init__(self, *, regs=REGISTERS, external=()):
@@ -93,7 +93,7 @@ class RegisterFile(wiring.Component):
         owner = Signal(range(len(wide) + 1), init=len(wide))
         ext = [self.regs[name] for name in self.external]
 
-        # Reads in two stages: a 16-word group's mux, then the group.
+        # Reads in two stages after the request register: a 16-word group's mux, then the group.
         words = {}
         for reg in self.regs:
             if reg.access is Access.CMD or reg in ext:
@@ -111,10 +111,13 @@ class RegisterFile(wiring.Component):
         ext_sel = Signal(range(max(len(ext), 1)))
         ext_k = Signal(range(max((reg.words for reg in ext), default=1)))
         ext_first = Signal()                    # ... its first word: latch the others
-        with m.If(self.r_en):
-            m.d.sync += [high.eq(self.addr[4:]), sh_hit.eq(0), ext_req.eq(0), ext_first.eq(0)]
+        # The read request passes a register first (its decode then starts from flip-flops).
+        r_en, raddr = Signal(), Signal.like(self.addr)
+        m.d.sync += [r_en.eq(self.r_en), raddr.eq(self.addr)]
+        with m.If(r_en):
+            m.d.sync += [high.eq(raddr[4:]), sh_hit.eq(0), ext_req.eq(0), ext_first.eq(0)]
             for g, group in enumerate(groups):
-                with m.Switch(self.addr[:4]):
+                with m.Switch(raddr[:4]):
                     for i in range(16):
                         if 16 * g + i in words:
                             with m.Case(i):
@@ -122,19 +125,19 @@ class RegisterFile(wiring.Component):
                     with m.Default():
                         m.d.sync += group.eq(0)
             for index, reg in enumerate(wide):
-                with m.If(self.addr == reg.address):
+                with m.If(raddr == reg.address):
                     m.d.sync += owner.eq(index)
                     if reg in ext:
                         m.d.sync += ext_first.eq(1)
                     else:
                         m.d.sync += shadow.eq(getattr(self, port_name(reg))[32:])
                 for k in range(1, reg.words):
-                    with m.If((self.addr == reg.address + k) & (owner == index)):
+                    with m.If((raddr == reg.address + k) & (owner == index)):
                         m.d.sync += [sh_hit.eq(1), sh_k.eq(k - 1)]
             for index, reg in enumerate(ext):
                 owner_index = wide.index(reg)
                 for k in range(reg.words):
-                    with m.If((self.addr == reg.address + k)
+                    with m.If((raddr == reg.address + k)
                               & ((k == 0) | (owner != owner_index))):
                         m.d.sync += [ext_req.eq(1), ext_sel.eq(index), ext_k.eq(k)]
         with m.Elif(ext_req):
@@ -148,7 +151,7 @@ class RegisterFile(wiring.Component):
             m.d.sync += [ext_hit.eq(ext_req), ext_k2.eq(ext_k), ext_first2.eq(ext_req & ext_first)]
             # stage 3: the external register's word; its other words into the shadow (unless
             # the first word of an internal wide register is read now: the later read wins)
-            with m.If(ext_first2 & ~(self.r_en & Cat(self.addr == reg.address
+            with m.If(ext_first2 & ~(r_en & Cat(raddr == reg.address
                                                      for reg in wide if reg not in ext).any())):
                 m.d.sync += shadow.eq(self.ext_r_data[32:32 * (1 + shadow_words)])
             m.d.sync += self.r_data.eq(Mux(ext_hit, self.ext_r_data.word_select(ext_k2, 32), r_int))
