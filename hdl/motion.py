@@ -130,7 +130,7 @@ class PlatformMotion(wiring.Component):
     error : Out(signed(32))
         ``target - position``, counts (wrapping).
     steps_issued : Out(32)
-        Step pulses since the last ``go``.
+        Step pulses since the last ``go`` (a pulse counts from the cycle after its rising edge).
     fault : Out(1)
         Sticky until a successful ``clear``.
     fault_cause : Out(4)
@@ -201,11 +201,12 @@ class PlatformMotion(wiring.Component):
         # the status read-back.
         main, in_approach, moving = Signal(), Signal(), Signal()
         in_accel, in_decel = Signal(), Signal()
+        can_start = Signal(init=1)   # IDLE or DONE
 
         def goto(new):
             return [state.eq(new), main.eq(new in (S.ACCEL, S.CRUISE, S.DECEL)),
                     in_approach.eq(new == S.APPROACH), in_accel.eq(new == S.ACCEL),
-                    in_decel.eq(new == S.DECEL)]
+                    in_decel.eq(new == S.DECEL), can_start.eq(new in (S.IDLE, S.DONE))]
 
         m.d.comb += [
             moving.eq(main | in_approach | (state == S.SETTLING)),
@@ -260,18 +261,22 @@ class PlatformMotion(wiring.Component):
             fire_ok.eq((causes == 0) & ~self.stop),
             fire_main.eq(main_q & main & fire_ok),
             fire.eq(fire_main | (app_step_q & in_approach & fire_ok)),
-            # the state machine's ``go`` branch
-            start_move.eq(self.go & ((state == S.IDLE) | (state == S.DONE)) & (causes == 0)
-                          & ~self.stop),
+            # the state machine's ``go`` branch (in IDLE and DONE the causes are the levels)
+            start_move.eq(self.go & can_start & (level_causes == 0) & ~self.stop),
         ]
 
-        # --- step pulse generator ---
+        # --- step pulse generator (``steps_issued`` counts a pulse in the cycle after its
+        # rising edge, from a register: it shows two cycles after the edge) ---
         step_cnt = Signal(range(max(self.step_width, 2)))
+        pulse_started = Signal()
+        m.d.sync += pulse_started.eq(0)
+        with m.If(pulse_started):
+            m.d.sync += self.steps_issued.eq(self.steps_issued + 1)
         with m.If((state == S.FAULT) | (causes != 0)):
             m.d.sync += [self.step.eq(0), step_cnt.eq(0)]
         with m.Elif(fire):
             m.d.sync += [self.step.eq(1), step_cnt.eq(self.step_width - 1),
-                         self.steps_issued.eq(self.steps_issued + 1)]
+                         pulse_started.eq(1)]
         with m.Elif(step_cnt != 0):
             m.d.sync += step_cnt.eq(step_cnt - 1)
         with m.Else():

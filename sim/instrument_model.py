@@ -289,7 +289,7 @@ class InstrumentModel:
         m.steps_issued = max(0, issued) & 0xFFFF_FFFF
         m.step_out = m.step_cnt = 0
         m.remaining, m.n_acc = 0, 0
-        m.main_q = m.app_step_q = m.app_turn_q = 0
+        m.main_q = m.app_step_q = m.app_turn_q = m.pulse_started = 0
         m._unsettled = 2
 
     def _end_fast_move(self):

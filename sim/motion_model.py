@@ -83,6 +83,7 @@ class MotionModel:
         self.inc = self.phase = self.remaining = self.n_acc = self.clamped = 0
         # a carry's decisions, done in the next cycle: main step, approach step, approach turn
         self.main_q = self.app_step_q = self.app_turn_q = 0
+        self.pulse_started = 0      # a step pulse rose: counted in the next cycle
         self.timer = self.follow_cnt = self.settle_rem = 0
         self.timed_out_r = self.not_following_r = 0
         self._unsettled = 2         # cycles until the pipelines follow the inputs
@@ -145,12 +146,14 @@ class MotionModel:
         self.app_turn_q = int(app_live and carry and want != self.dir)
         self.phase = nco if (main and rem_nz) or app_live else 0
 
-        # step pulse generator
+        # step pulse generator; a pulse is counted in the cycle after its rising edge
+        if self.pulse_started:
+            self.steps_issued = (self.steps_issued + 1) & M32
+        self.pulse_started = 0
         if st == S.FAULT or causes:
             self.step_out, self.step_cnt = 0, 0
         elif fire:
-            self.step_out, self.step_cnt = 1, self.w - 1
-            self.steps_issued = (self.steps_issued + 1) & M32
+            self.step_out, self.step_cnt, self.pulse_started = 1, self.w - 1, 1
         elif self.step_cnt:
             self.step_cnt -= 1
         else:
@@ -296,7 +299,7 @@ class MotionModel:
             return 0
         if st == S.FAULT:
             return limit if self.fault_cause | self._causes() == self.fault_cause else 0
-        if self._causes() or any(self._flags_next()) or \
+        if self._causes() or any(self._flags_next()) or self.pulse_started or \
                 self.main_q or self.app_step_q or self.app_turn_q:
             return 0
         if st not in _MAIN and self.inc != self.vapp2:
