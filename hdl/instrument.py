@@ -45,6 +45,8 @@ class InstrumentParams:
     step_width: int = 100
     #: Register the accumulator's adder operand (hdl.accumulator; for fast clocks).
     acc_registered_operand: bool = True
+    #: The ramp keeps a registered choice of its increment (hdl.motion; for fast clocks).
+    motion_registered_ramp: bool = True
     #: The link picks record bytes a cycle ahead (:class:`hdl.link.Link` ``pick_ahead``).
     link_pick_ahead: bool = True
     #: BOARD_FLAGS value.
@@ -90,7 +92,8 @@ class Instrument(wiring.Component):
 
         m.submodules.core = core = AcquisitionCore(params=p.core)
         m.submodules.seq = seq = BiasSequencer()
-        m.submodules.motion = motion = PlatformMotion(step_width=p.step_width)
+        m.submodules.motion = motion = PlatformMotion(step_width=p.step_width,
+                                                      registered_ramp=p.motion_registered_ramp)
         m.submodules.acc = acc = MovingAverageAccumulator(
             registered_operand=p.acc_registered_operand)
         m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)

@@ -94,6 +94,10 @@ class PlatformMotion(wiring.Component):
         Step pulse width, ticks (e.g. 100 = 1 us at 100 MHz); also the minimum low time.
     accel_frac : int
         Fractional bits of the increment register below the NCO's 32 (``accel``'s scale).
+    registered_ramp : bool
+        For fast clocks: keep the increment as two candidate registers and a registered choice
+        between them (97 flip-flops instead of 48, and a multiplexer), so that the ramp's
+        comparators end in one flip-flop instead of selecting 48. Same values, same cycles.
 
     Ports
     -----
@@ -137,13 +141,14 @@ class PlatformMotion(wiring.Component):
         Sticky causes: bit 0 timeout, 1 not following, 2 e-stop, 3 drive fault.
     """
 
-    def __init__(self, *, step_width=100, accel_frac=16):
+    def __init__(self, *, step_width=100, accel_frac=16, registered_ramp=True):
         if step_width < 1:
             raise ValueError(f"step_width must be >= 1 tick, not {step_width}")
         if not 0 <= accel_frac <= 32:
             raise ValueError(f"accel_frac must be 0..32, not {accel_frac}")
         self.step_width = step_width
         self.accel_frac = accel_frac
+        self.registered_ramp = registered_ramp
         self.v_cap = velocity_cap(step_width)
         super().__init__({
             "position": In(signed(32)), "target": In(signed(32)), "move_steps": In(signed(32)),
@@ -306,12 +311,23 @@ class PlatformMotion(wiring.Component):
         ge_hi, le_lo = Signal(), Signal()
         m.d.comb += [ge_hi.eq(inc >= hi2), le_lo.eq(inc <= lo2)]
         m.d.sync += clamped.eq(in_accel & ge_hi)
-        with m.If(~main):
-            m.d.sync += inc.eq(vapp2)
-        with m.Elif(in_accel):
-            m.d.sync += inc.eq(Mux(ge_hi, vmax2, inc + acc2))
-        with m.Elif(in_decel):
-            m.d.sync += inc.eq(Mux(le_lo, vapp2, inc - acc2))
+        if self.registered_ramp:
+            # inc = the limit (inc_lim) or the ramped value (inc_ramp), by a registered choice
+            inc_lim, inc_ramp, at_lim = Signal(W), Signal(W), Signal(init=1)
+            m.d.comb += inc.eq(Mux(at_lim, inc_lim, inc_ramp))
+            with m.If(~main):
+                m.d.sync += [inc_lim.eq(vapp2), at_lim.eq(1)]
+            with m.Elif(in_accel):
+                m.d.sync += [inc_lim.eq(vmax2), at_lim.eq(ge_hi), inc_ramp.eq(inc + acc2)]
+            with m.Elif(in_decel):
+                m.d.sync += [inc_lim.eq(vapp2), at_lim.eq(le_lo), inc_ramp.eq(inc - acc2)]
+        else:
+            with m.If(~main):
+                m.d.sync += inc.eq(vapp2)
+            with m.Elif(in_accel):
+                m.d.sync += inc.eq(Mux(ge_hi, vmax2, inc + acc2))
+            with m.Elif(in_decel):
+                m.d.sync += inc.eq(Mux(le_lo, vapp2, inc - acc2))
 
         # --- steps since the encoder last moved: read (registered, by ``not_following_r``)
         # only while moving, cleared when a move starts, so kept apart from the state

@@ -13,9 +13,13 @@ from control_params import MOT_STEP_WIDTH, MOT_ACCEL_FRAC
 CONFIG = {"step_width": MOT_STEP_WIDTH, "accel_frac": MOT_ACCEL_FRAC}
 
 
-@pytest.fixture(scope="module")
-def motion_bench():
-    return Bench("platform_motion", PlatformMotion(**CONFIG), config=CONFIG)
+@pytest.fixture(scope="module", params=[True, False], ids=["registered_ramp", "direct_ramp"])
+def motion_bench(request):
+    """Both forms of the ramp's increment register (ECP5: registered choice; iCE40: direct);
+    the model is the same for both."""
+    config = {**CONFIG, "registered_ramp": request.param}
+    name = "platform_motion" + ("" if request.param else "_direct")
+    return Bench(name, PlatformMotion(**config), config=config)
 
 
 @pytest.mark.cocotb
