@@ -29,7 +29,9 @@ Implementation: the sums live in one 96-bit-wide memory (block RAM) of 8 words, 
 sum (:data:`SUM_NAMES` order) and one for the previous mark (``~t_mark``, ``~rlg_mark``). A
 sequencer works one sample at a time over a single 96-bit adder, in steps of three cycles each
 (read the word; add, into a result register; write the result, so the adder has a whole cycle
-from flip-flops to flip-flops and nothing follows it): the previous mark (``d`` and the RLG difference), ``D``, ``start_d``, ``end_d``, then
+from flip-flops to flip-flops and nothing follows it; with ``registered_operand`` the add cycle
+registers the carry-select lanes' sums and the write cycle selects them): the previous mark
+(``d`` and the RLG difference), ``D``, ``start_d``, ``end_d``, then
 ``C`` (two steps: the RLG term, the table's ``k`` term), ``start_a`` and ``end_a``; steps a
 sample does not need are skipped. Samples arrive about every 2 s, so the unit needs no more than
 one sample in :data:`LATENCY` cycles: one waits in an entry buffer while the previous one is
@@ -172,7 +174,10 @@ class MovingAverageAccumulator(wiring.Component):
     def __init__(self, *, registered_operand=True):
         #: For fast clocks (the ECP5): register the adder's operand (chosen in the read cycle,
         #: used in the add cycle; 98 more flip-flops), add in three 32-bit lanes with carry
-        #: select (64 more LUTs), and read the memory asynchronously (LUT RAM; a block RAM would
+        #: select over two cycles (the add cycle registers lane 0 with its carry out and lanes 1
+        #: and 2 without and with a carry-in, 166 flip-flops; the write cycle picks each lane by
+        #: the carry below it, a few LUT levels before the memory's write data, ``res_r`` and
+        #: ``diff_r``), and read the memory asynchronously (LUT RAM; a block RAM would
         #: need its own output register) through two ports: the sequencer's, addressed by a
         #: register written with the step, into the operand register in every cycle, which a
         #: synchronous reset decided from registers clears for a word still cleared by
@@ -303,9 +308,12 @@ class MovingAverageAccumulator(wiring.Component):
         c_pos, c_neg = Signal(), Signal()
         c_fl = Signal(nflags)
         c_ctl = Signal(3)
-        res_q = Signal(W)                        # the adder's result, from the add cycle
+        res_q = Signal(W)                        # the adder's result, from the add cycle (fast
+                                                 # path: only the prev step's ~t, ~rlg)
         res_r = Signal(W)                        # last result kept: [d | diff], then D, then C
         diff_r = Signal(COUNT_WIDTH)             # wrapped RLG difference
+        if fast:
+            w_mark = Signal()                    # the write cycle writes res_q, not res
         in_start, in_end, last = c_ctl[0], c_ctl[1], c_ctl[2]
         needed = Signal()                        # the present step does something
         with m.Switch(step):
@@ -352,22 +360,29 @@ class MovingAverageAccumulator(wiring.Component):
             y, cin, split = y_r, cin_r, split_r
         res = Signal(W)
         if self.registered_operand:
+            # Carry select over two cycles. The add cycle: each lane's sums go straight into
+            # flip-flops, lane 0 with its carry out, lanes 1 and 2 both without and with a
+            # carry-in, so each path there is flip-flop -> one carry chain -> flip-flop. The
+            # write cycle: ``res`` picks each lane by the carry out of the lane below (lane 2
+            # by ``cin`` on the prev step, ``split``), a few LUT levels from flip-flops.
             # Each sum with a carry-in is one adder, (2x + c) + (2y + c) = 2 (x + y + c): written
             # as x + y + c, Yosys chains a second adder (an incrementer) behind the first, and
             # shares x + y between the two lanes of a carry-select pair.
             def add(p, q, c):
                 return (Cat(c, p) + Cat(c, q))[1:]
             lanes = [(0, 32), (32, 64), (64, W)]
-            l0 = Signal(33)
-            m.d.comb += l0.eq(add(x[:32], y[:32], cin))
-            carry = l0[32]
-            outs = [l0[:32]]
+            l0_q = Signal(33)                    # lane 0 and its carry out, from the add cycle
+            split_q, cin_q = Signal(), Signal()
+            m.d.sync += [l0_q.eq(add(x[:32], y[:32], cin)), split_q.eq(split), cin_q.eq(cin)]
+            carry = l0_q[32]
+            outs = [l0_q[:32]]
             for i, (a, b) in enumerate(lanes[1:], 1):
-                plain = Signal(b - a + 1, name=f"lane{i}_0")
-                plus1 = Signal(b - a + 1, name=f"lane{i}_1")
-                m.d.comb += [plain.eq(x[a:b] + y[a:b]), plus1.eq(add(x[a:b], y[a:b], 1))]
-                c_in = Mux(split, cin, carry) if a == TIMEBASE_WIDTH else carry
-                picked = Signal(b - a + 1, name=f"lane{i}")
+                width = b - a + (b < W)          # with its carry out, but for the top lane
+                plain = Signal(width, name=f"lane{i}_0_q")
+                plus1 = Signal(width, name=f"lane{i}_1_q")
+                m.d.sync += [plain.eq(x[a:b] + y[a:b]), plus1.eq(add(x[a:b], y[a:b], 1))]
+                c_in = Mux(split_q, cin_q, carry) if a == TIMEBASE_WIDTH else carry
+                picked = Signal(width, name=f"lane{i}")
                 m.d.comb += picked.eq(Mux(c_in, plus1, plain))
                 outs.append(picked[:b - a])
                 carry = picked[-1]
@@ -407,15 +422,21 @@ class MovingAverageAccumulator(wiring.Component):
         finish = Signal()                         # the sample is complete in this cycle
         m.d.comb += wr.addr.eq(addr)
         with m.If(adding):
-            m.d.sync += [adding.eq(0), writing.eq(1), res_q.eq(res)]
+            m.d.sync += [adding.eq(0), writing.eq(1)]
+            if fast:                              # res is the lanes' registers, resolved next
+                m.d.sync += w_mark.eq(step == S["prev"])
+            else:
+                m.d.sync += res_q.eq(res)
             with m.If(step == S["prev"]):
                 # the entry buffer is free from here on (a record can come 2 cycles after the
                 # one waiting): take what the sample needs now; keep ~t, ~rlg, so that the next
                 # prev step's adder gives t - t_prev, rlg - rlg_prev
                 m.d.comb += e_release.eq(1)
                 m.d.sync += [c_first.eq(e_first), c_pos.eq(e_pos), c_neg.eq(e_neg),
-                             c_fl.eq(e_fl), c_ctl.eq(e_ctl), res_r.eq(res),
-                             diff_r.eq(res[TIMEBASE_WIDTH:]), res_q.eq(~Cat(e_t, e_rlg))]
+                             c_fl.eq(e_fl), c_ctl.eq(e_ctl)]
+                if not fast:
+                    m.d.sync += [res_r.eq(res), diff_r.eq(res[TIMEBASE_WIDTH:])]
+                m.d.sync += res_q.eq(~Cat(e_t, e_rlg))
         with m.Elif(~writing):
             with m.If(~needed):
                 with m.If(step != S["prev"]):
@@ -433,14 +454,16 @@ class MovingAverageAccumulator(wiring.Component):
         with m.Else():
             m.d.sync += writing.eq(0)
             to_next_step()
-            m.d.comb += [wr.en.eq(1), wr.data.eq(res_q)]
+            m.d.comb += [wr.en.eq(1), wr.data.eq(Mux(w_mark, res_q, res) if fast else res_q)]
             with m.If(step == S["prev"]):
+                if fast:                          # d and the RLG difference, resolved now
+                    m.d.sync += [res_r.eq(res), diff_r.eq(res[TIMEBASE_WIDTH:])]
                 with m.If(c_first):
                     to_prev_step()                # mark 0: no sample
             with m.Else():
                 m.d.sync += zeroed.bit_select(addr, 1).eq(0)
                 with m.If((step == S["d"]) | (step == S["c_rlg"]) | (step == S["c_k"])):
-                    m.d.sync += res_r.eq(res_q)
+                    m.d.sync += res_r.eq(res if fast else res_q)
                 m.d.comb += finish.eq(last_step)
         with m.If(finish | overrun):
             m.d.sync += self.flags.eq(self.flags.as_value() | Mux(finish, c_fl, 0)
