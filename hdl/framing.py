@@ -134,8 +134,11 @@ class Framer(wiring.Component):
         crc = Signal(16, init=0xFFFF)
         esc_sent = Signal()
         cur = Signal(8)           # byte to send in this state (before stuffing)
-        need_esc = Signal()
-        m.d.comb += need_esc.eq((cur == FLAG) | (cur == ESC))
+        need_esc = Signal()       # ... which is a flag or an escape
+        # A content byte is taken into a holding register first (with its escape test), so
+        # that ``content.ready`` comes from flip-flops: one byte per two cycles at least, far
+        # more than the UART takes.
+        held, held_data, held_last, held_esc = Signal(), Signal(8), Signal(), Signal()
 
         def send_stuffed(on_done):
             """Offer ``cur`` (as ESC, cur ^ 0x20 if needed); run ``on_done`` once it is out."""
@@ -158,19 +161,25 @@ class Framer(wiring.Component):
                         m.d.sync += crc.eq(0xFFFF)
                         m.next = "DATA"
             with m.State("DATA"):
-                m.d.comb += cur.eq(self.content.payload.data)
-                with m.If(self.content.valid):
+                m.d.comb += [cur.eq(held_data), need_esc.eq(held_esc)]
+                with m.If(~held):
+                    m.d.comb += self.content.ready.eq(1)
+                    with m.If(self.content.valid):
+                        data = self.content.payload.data
+                        m.d.sync += [held.eq(1), held_data.eq(data),
+                                     held_last.eq(self.content.payload.last),
+                                     held_esc.eq((data == FLAG) | (data == ESC))]
+                with m.Else():
                     def done():
-                        m.d.comb += self.content.ready.eq(1)
-                        m.d.sync += crc.eq(crc16_step(crc, cur))
-                        with m.If(self.content.payload.last):
+                        m.d.sync += [held.eq(0), crc.eq(crc16_step(crc, cur))]
+                        with m.If(held_last):
                             m.next = "CRC_HI"
                     send_stuffed(done)
             with m.State("CRC_HI"):
-                m.d.comb += cur.eq(crc[8:])
+                m.d.comb += [cur.eq(crc[8:]), need_esc.eq((cur == FLAG) | (cur == ESC))]
                 send_stuffed(lambda: setattr(m, "next", "CRC_LO"))
             with m.State("CRC_LO"):
-                m.d.comb += cur.eq(crc[:8])
+                m.d.comb += [cur.eq(crc[:8]), need_esc.eq((cur == FLAG) | (cur == ESC))]
                 send_stuffed(lambda: setattr(m, "next", "CLOSE"))
             with m.State("CLOSE"):
                 m.d.comb += [self.tx.valid.eq(1), self.tx.payload.eq(FLAG)]

@@ -290,13 +290,19 @@ class PlatformMotion(wiring.Component):
         # --- the counters, kept apart from the state machine's priorities: the steps still to
         # go and those taken while accelerating (loaded by ``go``, counted by the main move's
         # steps), the ticks of the move (read only while moving: 1 in every other state).
+        # ``brake`` (remaining <= n_acc) is kept in a register of its own, worked out from the
+        # values before each update, so that no comparator feeds the state machine.
+        brake = Signal(init=1)
         with m.If(start_move):
             m.d.sync += [remaining.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps)),
-                         rem_nz.eq(self.move_steps != 0), n_acc.eq(0)]
+                         rem_nz.eq(self.move_steps != 0), n_acc.eq(0),
+                         brake.eq(self.move_steps == 0)]
         with m.Elif(fire_main):
             m.d.sync += [remaining.eq(remaining - 1), rem_nz.eq(remaining != 1)]
             with m.If(in_accel):
-                m.d.sync += n_acc.eq(n_acc + 1)
+                m.d.sync += [n_acc.eq(n_acc + 1), brake.eq(remaining <= n_acc + 2)]
+            with m.Else():
+                m.d.sync += brake.eq(remaining <= n_acc + 1)
         with m.If(~moving):
             m.d.sync += timer.eq(1)
         with m.Else():
@@ -342,6 +348,7 @@ class PlatformMotion(wiring.Component):
 
         # --- state machine ---
         settle_rem = Signal(32)
+        settle_last = Signal(init=1)     # settle_rem <= 1, kept beside it
         with m.If(state == S.FAULT):
             with m.If(self.clear):
                 m.d.sync += [self.fault_cause.eq(level_causes), self.fault.eq(level_causes != 0)]
@@ -365,20 +372,22 @@ class PlatformMotion(wiring.Component):
                 with m.Case(S.ACCEL, S.CRUISE, S.DECEL):
                     with m.If(~rem_nz):
                         m.d.sync += goto(S.APPROACH)
-                    with m.Elif((state != S.DECEL) & (remaining <= n_acc)):
+                    with m.Elif((state != S.DECEL) & brake):
                         m.d.sync += goto(S.DECEL)
                     with m.Elif((state == S.ACCEL) & clamped):
                         m.d.sync += goto(S.CRUISE)
                 with m.Case(S.APPROACH):
                     with m.If(within):
-                        m.d.sync += [*goto(S.SETTLING), settle_rem.eq(self.settle_ticks)]
+                        m.d.sync += [*goto(S.SETTLING), settle_rem.eq(self.settle_ticks),
+                                     settle_last.eq(self.settle_ticks <= 1)]
                     with m.Elif(app_turn_q):
                         m.d.sync += self.dir.eq(~self.dir)
                 with m.Case(S.SETTLING):
                     with m.If(~within):
                         m.d.sync += goto(S.APPROACH)
-                    with m.Elif(settle_rem <= 1):
+                    with m.Elif(settle_last):
                         m.d.sync += [*goto(S.DONE), self.settled.eq(1)]
                     with m.Else():
-                        m.d.sync += settle_rem.eq(settle_rem - 1)
+                        m.d.sync += [settle_rem.eq(settle_rem - 1),
+                                     settle_last.eq(settle_rem <= 2)]
         return m
