@@ -465,9 +465,14 @@ class MovingAverageAccumulator(wiring.Component):
                 with m.If((step == S["d"]) | (step == S["c_rlg"]) | (step == S["c_k"])):
                     m.d.sync += res_r.eq(res if fast else res_q)
                 m.d.comb += finish.eq(last_step)
-        with m.If(finish | overrun):
-            m.d.sync += self.flags.eq(self.flags.as_value() | Mux(finish, c_fl, 0)
-                                      | Mux(overrun, 1 << bit["overrun"], 0))
+        # the sample's flags (record flags and bias_delta) by ``finish``, overrun by its own
+        # strobe: each with an enable of its own
+        n_sample = bit["bias_delta"] + 1
+        with m.If(finish):
+            m.d.sync += self.flags.as_value()[:n_sample].eq(self.flags.as_value()[:n_sample]
+                                                             | c_fl[:n_sample])
+        with m.If(overrun):
+            m.d.sync += self.flags.overrun.eq(1)
         with m.If(finish):
             m.d.sync += self.count.eq(self.count + 1)
             with m.If(last):
