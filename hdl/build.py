@@ -67,9 +67,10 @@ NEXTPNR_OPTS = ["--timing-allow-fail", "--seed", "1", "--report", NEXTPNR_REPORT
 #: The order is fixed, so a build is still a function of its plan; the report says which seed
 #: won and what each one tried reached.
 SEEDS = (1, 2, 3, 4)
-#: The fmax the seed sweep aims for, as a multiple of the system clock: the bring-up core keeps
-#: a 20 % margin (its test asks for 120 MHz on the ECP5); the whole instrument, timing met.
-FMAX_GOAL = {"bringup": 1.2, "instrument": 1.0}
+#: The fmax the seed sweep aims for, as a multiple of the system clock: a 20 % margin for both
+#: variants (the bring-up core's test asks for 120 MHz on the ECP5, and so does issue 3 of the
+#: whole instrument). A build that reaches it on no seed keeps its best seed.
+FMAX_GOAL = {"bringup": 1.2, "instrument": 1.2}
 #: Yosys commands run right after reading the design. Every memory named ``storage`` is the
 #: storage of an Amaranth FIFO (``SyncFIFOBuffered``): its read port is enabled only for an entry
 #: that holds data and its write port only writes a free entry, so it never reads, enabled, the

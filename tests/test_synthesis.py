@@ -154,13 +154,17 @@ def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
     assert report["timing_met"], f"fmax {report['fmax_mhz']} MHz at 100 MHz"
     assert report["fmax_mhz"] >= report["clock_mhz"]
     assert report["toolchain_error"] is None and report["bitstream"] is not None
-    # the seed kept is the first of hdl.build.SEEDS that met timing, and the figures are its own
+    # the seeds of hdl.build.SEEDS are tried in order until one reaches the goal; the seed kept
+    # is that one, or else the best, and the figures are its own
     attempts = report["seed_attempts"]
+    goal = FMAX_GOAL["instrument"] * report["clock_mhz"]
     assert [a["seed"] for a in attempts] == list(SEEDS[:len(attempts)])
-    assert attempts[-1]["seed"] == report["nextpnr_seed"]
-    assert attempts[-1]["fmax_mhz"] == report["fmax_mhz"]
-    assert all(a["fmax_mhz"] < FMAX_GOAL["instrument"] * report["clock_mhz"]
-               for a in attempts[:-1])
+    assert all(a["fmax_mhz"] < goal for a in attempts[:-1])
+    assert len(attempts) == len(SEEDS) or attempts[-1]["fmax_mhz"] >= goal
+    kept = next((a for a in attempts if a["fmax_mhz"] >= goal),
+                max(attempts, key=lambda a: a["fmax_mhz"]))
+    assert kept["seed"] == report["nextpnr_seed"]
+    assert kept["fmax_mhz"] == report["fmax_mhz"]
     assert 0 < report["luts_used"] < report["luts_total"]
     assert 0 < report["ffs_used"] < report["ffs_total"]
     assert report["brams_used"] <= report["brams_total"]
