@@ -7,8 +7,8 @@ A move (``go``) has two parts:
    ``v_approach``, grows by ``accel`` every tick up to ``v_max`` (ACCEL, then CRUISE) and shrinks
    by ``accel`` every tick back to ``v_approach`` (DECEL). Braking starts when the steps still to
    go are no more than the steps taken while accelerating: the ramp down mirrors the ramp up, so
-   it reaches ``v_approach`` at about the last step, with one counter and one comparator and no
-   multiplier. A short move brakes before reaching ``v_max`` (triangular profile).
+   it reaches ``v_approach`` at about the last step, with one down counter of their difference
+   (no multiplier, no wide comparator). A short move brakes before reaching ``v_max`` (triangular profile).
    What an NCO carry asks for is decided in the cycle of the carry, into flip-flops, and done
    in the next cycle (so that nothing but a flip-flop follows the 32-bit phase adder): a step
    edge shows two cycles after the carry.
@@ -52,7 +52,7 @@ progress completes) > ``go`` (from IDLE or DONE; ignored while moving, or with `
 
 import enum
 
-from amaranth import Module, Signal, Cat, Mux, signed
+from amaranth import Module, Signal, Cat, Const, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -219,7 +219,7 @@ class PlatformMotion(wiring.Component):
         ]
         inc, phase = Signal(W), Signal(32)
         clamped = Signal()           # ACCEL reached v_max in the previous cycle: -> CRUISE
-        remaining, n_acc = Signal(32), Signal(32)
+        remaining = Signal(32)
         rem_nz = Signal()            # remaining != 0, kept in a register of its own
         want = Signal()
         m.d.comb += want.eq(up ^ self.dir_invert)
@@ -288,21 +288,29 @@ class PlatformMotion(wiring.Component):
             m.d.sync += self.step.eq(0)
 
         # --- the counters, kept apart from the state machine's priorities: the steps still to
-        # go and those taken while accelerating (loaded by ``go``, counted by the main move's
-        # steps), the ticks of the move (read only while moving: 1 in every other state).
-        # ``brake`` (remaining <= n_acc) is kept in a register of its own, worked out from the
-        # values before each update, so that no comparator feeds the state machine.
+        # go (loaded by ``go``, counted by the main move's steps) and ``brake_d``, the steps
+        # still to go less those taken while accelerating (a main-move step in ACCEL takes 2
+        # off it, any other 1), the ticks of the move (read only while moving: 1 in every
+        # other state). ``brake`` (remaining <= steps accelerated, i.e. brake_d <= 0) is kept in
+        # a register of its own, worked out from ``brake_d`` before each update against a
+        # constant, so that neither an adder nor a comparator feeds the state machine.
         brake = Signal(init=1)
+        brake_d = Signal(signed(33))
+        abs_steps = Signal(32)
+        # brake_d <= 2 in ACCEL, brake_d <= 1 otherwise, as decodes (no carry chain):
+        # negative, or bits 2.. zero and (bits 1, 0) not both set / bit 1 clear
+        brake_le = Signal()
+        m.d.comb += brake_le.eq(brake_d[32] | ((brake_d[2:] == 0)
+                                               & (~brake_d[1] | (in_accel & ~brake_d[0]))))
+        m.d.comb += abs_steps.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps))
         with m.If(start_move):
-            m.d.sync += [remaining.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps)),
-                         rem_nz.eq(self.move_steps != 0), n_acc.eq(0),
-                         brake.eq(self.move_steps == 0)]
+            m.d.sync += [remaining.eq(abs_steps), brake_d.eq(abs_steps),
+                         rem_nz.eq(self.move_steps != 0), brake.eq(self.move_steps == 0)]
         with m.Elif(fire_main):
             m.d.sync += [remaining.eq(remaining - 1), rem_nz.eq(remaining != 1)]
-            with m.If(in_accel):
-                m.d.sync += [n_acc.eq(n_acc + 1), brake.eq(remaining <= n_acc + 2)]
-            with m.Else():
-                m.d.sync += brake.eq(remaining <= n_acc + 1)
+            # brake_d - 2 in ACCEL, else brake_d - 1: one adder (-2, -1 differ in bit 0 only)
+            m.d.sync += [brake_d.eq(brake_d + Cat(~in_accel, Const(-1, 32))),
+                         brake.eq(brake_le)]
         with m.If(~moving):
             m.d.sync += timer.eq(1)
         with m.Else():

@@ -80,7 +80,8 @@ class MotionModel:
         self.state = S.IDLE
         self.step_out = self.dir = self.enable = self.settled = 0
         self.step_cnt = self.steps_issued = self.fault = self.fault_cause = 0
-        self.inc = self.phase = self.remaining = self.n_acc = self.clamped = 0
+        self.inc = self.phase = self.remaining = self.clamped = 0
+        self.brake_d = 0            # remaining less the steps taken in ACCEL; brake: <= 0
         # a carry's decisions, done in the next cycle: main step, approach step, approach turn
         self.main_q = self.app_step_q = self.app_turn_q = 0
         self.pulse_started = 0      # a step pulse rose: counted in the next cycle
@@ -138,7 +139,7 @@ class MotionModel:
         start_move = bool(go and st in (S.IDLE, S.DONE) and not causes and not stop)
         moved = x["position"] != self.pos_prev
         inc_ge_hi, inc_le_lo = self.inc >= self.hi2, self.inc <= self.lo2
-        rem0, n_acc0, clamped0, turn0 = self.remaining, self.n_acc, self.clamped, self.app_turn_q
+        rem0, brake0, clamped0, turn0 = self.remaining, self.brake_d <= 0, self.clamped, self.app_turn_q
 
         # the carry's decisions and the NCO phase
         self.main_q = int(main and rem_nz and carry)
@@ -161,11 +162,10 @@ class MotionModel:
 
         # counters, ramp, follow counter (outside the state machine's priorities)
         if start_move:
-            self.remaining, self.n_acc = abs(x["move_steps"]) & M32, 0
+            self.remaining = self.brake_d = abs(x["move_steps"]) & M32
         elif fire_main:
             self.remaining -= 1
-            if st == S.ACCEL:
-                self.n_acc += 1
+            self.brake_d -= 2 if st == S.ACCEL else 1
         self.timer = 1 if not moving or x["timeout_ticks"] == 0 else (self.timer + 1) & M32
         self.clamped = int(st == S.ACCEL and inc_ge_hi)
         if not main:
@@ -203,7 +203,7 @@ class MotionModel:
         elif main:
             if rem0 == 0:
                 self.state = S.APPROACH
-            elif st != S.DECEL and rem0 <= n_acc0:
+            elif st != S.DECEL and brake0:
                 self.state = S.DECEL
             elif st == S.ACCEL and clamped0:
                 self.state = S.CRUISE
@@ -313,7 +313,7 @@ class MotionModel:
         if st == S.APPROACH and self.within:
             return 0
         if st in _MAIN:
-            if self.remaining == 0 or (st != S.DECEL and self.remaining <= self.n_acc):
+            if self.remaining == 0 or (st != S.DECEL and self.brake_d <= 0):
                 return 0
             if st == S.ACCEL and (self.clamped or self.inc >= self.hi2):
                 return 0
