@@ -43,7 +43,10 @@ the next cycle (a pulse in progress is cut).
 
 Cycle conventions: inputs of cycle ``n`` are sampled by the edge that ends it. ``error`` is
 ``target - position`` of the previous cycle, and the tolerance test is one cycle later still.
-The configuration velocities pass two register stages (stable two cycles before ``go``).
+The configuration (``v_max``, ``v_approach``, ``accel``) passes two register stages, or one with
+``config_stages=1`` (the ramp limits derived from it two either way). Stable from two cycles
+before ``go`` to the end of the move, both forms move alike; a change closer to ``go`` or
+during a move acts in each form's own cycles (both modelled).
 Priority: fault > ``stop`` (any state but IDLE/FAULT -> IDLE, motor released; a pulse in
 progress completes) > ``go`` (from IDLE or DONE; ignored while moving, or with ``stop``).
 ``enable`` is high from ``go`` through DONE (holding torque) until ``stop`` or a fault.
@@ -97,7 +100,14 @@ class PlatformMotion(wiring.Component):
     registered_ramp : bool
         For fast clocks: keep the increment as two candidate registers and a registered choice
         between them (97 flip-flops instead of 48, and a multiplexer), so that the ramp's
-        comparators end in one flip-flop instead of selecting 48. Same values, same cycles.
+        comparators end in one flip-flop instead of selecting 48; each candidate has its own
+        comparators and the choice selects their results. Same values, same cycles.
+    config_stages : int
+        Register stages of ``v_max``, ``v_approach`` and ``accel`` before the ramp uses them:
+        2, or 1 for small devices (96 flip-flops fewer). The ramp's limits derived from them
+        pass two stages either way. The two forms differ only when the configuration changes
+        less than two cycles before ``go`` or during a move (with 1, a new value acts on the
+        increment one cycle earlier, before the limits follow it).
 
     Ports
     -----
@@ -141,14 +151,17 @@ class PlatformMotion(wiring.Component):
         Sticky causes: bit 0 timeout, 1 not following, 2 e-stop, 3 drive fault.
     """
 
-    def __init__(self, *, step_width=100, accel_frac=16, registered_ramp=True):
+    def __init__(self, *, step_width=100, accel_frac=16, registered_ramp=True, config_stages=2):
         if step_width < 1:
             raise ValueError(f"step_width must be >= 1 tick, not {step_width}")
         if not 0 <= accel_frac <= 32:
             raise ValueError(f"accel_frac must be 0..32, not {accel_frac}")
+        if config_stages not in (1, 2):
+            raise ValueError(f"config_stages must be 1 or 2, not {config_stages}")
         self.step_width = step_width
         self.accel_frac = accel_frac
         self.registered_ramp = registered_ramp
+        self.config_stages = config_stages
         self.v_cap = velocity_cap(step_width)
         super().__init__({
             "position": In(signed(32)), "target": In(signed(32)), "move_steps": In(signed(32)),
@@ -169,7 +182,9 @@ class PlatformMotion(wiring.Component):
         S = MotionState
         state = self.state
 
-        # --- configuration, two register stages (velocities clamped, ramp limits derived) ---
+        # --- configuration, two register stages (velocities clamped, ramp limits derived);
+        # with ``config_stages`` = 1 the second stage's copies (vmax2, vapp2, acc2) are the
+        # first stage's registers themselves, only the derived limits hi2, lo2 are registered ---
         vmax1, vapp1, acc1 = Signal(32), Signal(32), Signal(32)
         m.d.sync += [
             vmax1.eq(Mux(self.v_max > cap, cap, self.v_max)),
@@ -181,10 +196,9 @@ class PlatformMotion(wiring.Component):
         vmax2, vapp2, acc2 = Signal(W), Signal(W), Signal(32)
         hi2 = Signal(signed(W + 2))      # ACCEL: inc >= hi2  <=>  inc + accel >= v_max
         lo2 = Signal(W + 1)              # DECEL: inc <= lo2  <=>  inc - accel <= v_approach
-        m.d.sync += [
-            vmax2.eq(vmax_w), vapp2.eq(vapp_w), acc2.eq(acc1),
-            hi2.eq(vmax_w - acc1), lo2.eq(vapp_w + acc1),
-        ]
+        copy = m.d.sync if self.config_stages == 2 else m.d.comb
+        copy += [vmax2.eq(vmax_w), vapp2.eq(vapp_w), acc2.eq(acc1)]
+        m.d.sync += [hi2.eq(vmax_w - acc1), lo2.eq(vapp_w + acc1)]
 
         # --- error pipeline ---
         err = self.error
@@ -323,12 +337,16 @@ class PlatformMotion(wiring.Component):
         # cycle of APPROACH it still holds the last main-move rate. ``clamped`` is read in
         # ACCEL only.
         ge_hi, le_lo = Signal(), Signal()
-        m.d.comb += [ge_hi.eq(inc >= hi2), le_lo.eq(inc <= lo2)]
         m.d.sync += clamped.eq(in_accel & ge_hi)
         if self.registered_ramp:
-            # inc = the limit (inc_lim) or the ramped value (inc_ramp), by a registered choice
+            # inc = the limit (inc_lim) or the ramped value (inc_ramp), by a registered choice;
+            # each candidate is compared and the choice selects the results (not the operand)
             inc_lim, inc_ramp, at_lim = Signal(W), Signal(W), Signal(init=1)
-            m.d.comb += inc.eq(Mux(at_lim, inc_lim, inc_ramp))
+            m.d.comb += [
+                inc.eq(Mux(at_lim, inc_lim, inc_ramp)),
+                ge_hi.eq(Mux(at_lim, inc_lim >= hi2, inc_ramp >= hi2)),
+                le_lo.eq(Mux(at_lim, inc_lim <= lo2, inc_ramp <= lo2)),
+            ]
             with m.If(~main):
                 m.d.sync += [inc_lim.eq(vapp2), at_lim.eq(1)]
             with m.Elif(in_accel):
@@ -336,6 +354,7 @@ class PlatformMotion(wiring.Component):
             with m.Elif(in_decel):
                 m.d.sync += [inc_lim.eq(vapp2), at_lim.eq(le_lo), inc_ramp.eq(inc - acc2)]
         else:
+            m.d.comb += [ge_hi.eq(inc >= hi2), le_lo.eq(inc <= lo2)]
             with m.If(~main):
                 m.d.sync += inc.eq(vapp2)
             with m.Elif(in_accel):

@@ -65,10 +65,15 @@ def _wrap32(v):
 
 
 class MotionModel:
-    """State of one controller; attributes named as the gateware's ports and registers."""
+    """State of one controller; attributes named as the gateware's ports and registers.
+    ``step_width``, ``accel_frac``, ``config_stages``: as :class:`hdl.motion.PlatformMotion`'s
+    (``registered_ramp`` changes nothing visible)."""
 
-    def __init__(self, *, step_width=100, accel_frac=16, **levels):
+    def __init__(self, *, step_width=100, accel_frac=16, config_stages=2, **levels):
+        if config_stages not in (1, 2):
+            raise ValueError(f"config_stages must be 1 or 2, not {config_stages}")
         self.w, self.F, self.cap = step_width, accel_frac, velocity_cap(step_width)
+        self.config_stages = config_stages
         self.x = dict.fromkeys(LEVELS, 0)
         self.x.update(levels)
         self.tick = 0
@@ -231,6 +236,8 @@ class MotionModel:
         self.hi2, self.lo2 = (self.vmax1 << F_) - self.acc1, (self.vapp1 << F_) + self.acc1
         self.vmax1, self.vapp1 = min(x["v_max"], self.cap), min(x["v_approach"], self.cap)
         self.acc1 = x["accel"]
+        if self.config_stages == 1:        # the second stage is the first one itself
+            self.vmax2, self.vapp2, self.acc2 = self.vmax1 << F_, self.vapp1 << F_, self.acc1
         self.tick += 1
         if self._unsettled:
             self._unsettled -= 1

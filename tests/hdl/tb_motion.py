@@ -29,6 +29,7 @@ from control_params import (MOT_V_MAX, MOT_V_APPROACH, MOT_ACCEL, MOT_COUNTS_PER
 
 CFG = bench_config()
 W, F = CFG["step_width"], CFG["accel_frac"]
+STAGES = CFG.get("config_stages", 2)
 CAP = velocity_cap(W)
 DEFAULTS = dict(v_max=MOT_V_MAX, v_approach=MOT_V_APPROACH, accel=MOT_ACCEL,
                 tolerance=MOT_TOLERANCE, settle_ticks=MOT_SETTLE_TICKS,
@@ -172,7 +173,7 @@ class MotionTB(ClockedTB):
         return [(t, v) for t, n, v in sorted(self.trace) if n == name and t > after]
 
     def value_at(self, name, tick):
-        value = MotionModel(step_width=W, accel_frac=F).outputs()[name]
+        value = MotionModel(step_width=W, accel_frac=F, config_stages=STAGES).outputs()[name]
         for t, v in self.changes(name):
             if t > tick:
                 break
@@ -181,7 +182,7 @@ class MotionTB(ClockedTB):
 
     def check_model(self):
         end = self.tick_now()
-        model = MotionModel(step_width=W, accel_frac=F, **self.levels0)
+        model = MotionModel(step_width=W, accel_frac=F, config_stages=STAGES, **self.levels0)
         expected = sorted(model.run(self.events, end))
         got = sorted(t for t in self.trace if t[0] <= end)
         if got != expected:
@@ -540,3 +541,34 @@ async def stop_command_mid_move(dut):
     await tb.wait_state(S.DONE, 30_000)
     tb.assert_settled_at(1200)
     tb.check_model()
+
+
+@cocotb.test()
+async def configuration_changes_near_go_and_mid_move(dut):
+    """v_approach changes in the cycle before go: with one configuration stage the ramp starts
+    from the new rate, with two from the old one (step edges against the kinematics of both
+    start rates); then accel doubles and v_max drops below the increment while accelerating,
+    and v_approach changes back while braking. The move still ends on target with every step,
+    and the model of this bench's configuration stages (not the other) gives the RTL's trace."""
+    tb = MotionTB(dut, position=0)
+    await tb.start()
+    v_new = MOT_V_APPROACH * 3 // 2
+    t = await tb.set(target=1200, move_steps=400)
+    await tb.set(t + 2, v_approach=v_new)
+    t_go = await tb.command("go", t + 3)
+    t_acc = await tb.set(t_go + 1 + 600, accel=2 * MOT_ACCEL)
+    await tb.set(t_acc + 100, v_max=MOT_V_MAX * 3 // 4)
+    await tb.wait_state(S.DECEL, 30_000)
+    await tb.set(tb.tick_now() + 50, v_approach=MOT_V_APPROACH)
+    await tb.wait_state(S.DONE, 30_000)
+    tb.assert_settled_at(1200)
+    assert tb.read("steps_issued") == 400 == len(tb.rises)
+    v0, v_other = (v_new, MOT_V_APPROACH) if STAGES == 1 else (MOT_V_APPROACH, v_new)
+    lo, hi, used = ramp_phase(tb.rises, t_go + 1, v0, MOT_ACCEL, 600)
+    assert lo <= 1e-6 and hi >= -1e-6 and used >= 8, (float(lo), float(hi), used)
+    lo, hi, _ = ramp_phase(tb.rises, t_go + 1, v_other, MOT_ACCEL, 600)
+    assert lo > hi, (float(lo), float(hi))
+    tb.check_model()
+    end = tb.tick_now()
+    other = MotionModel(step_width=W, accel_frac=F, config_stages=3 - STAGES, **tb.levels0)
+    assert sorted(other.run(tb.events, end)) != sorted(t for t in tb.trace if t[0] <= end)

@@ -13,12 +13,19 @@ from control_params import MOT_STEP_WIDTH, MOT_ACCEL_FRAC
 CONFIG = {"step_width": MOT_STEP_WIDTH, "accel_frac": MOT_ACCEL_FRAC}
 
 
-@pytest.fixture(scope="module", params=[True, False], ids=["registered_ramp", "direct_ramp"])
+FORMS = {"registered_ramp": (True, 2), "direct_ramp_1stage": (False, 1),
+         "direct_ramp": (False, 2)}
+
+
+@pytest.fixture(scope="module", params=list(FORMS))
 def motion_bench(request):
-    """Both forms of the ramp's increment register (ECP5: registered choice; iCE40: direct);
-    the model is the same for both."""
-    config = {**CONFIG, "registered_ramp": request.param}
-    name = "platform_motion" + ("" if request.param else "_direct")
+    """Both forms of the ramp's increment register (ECP5: registered choice; iCE40: direct,
+    with one configuration stage), and the direct ramp with two; the model takes the number
+    of configuration stages (the ramp's form changes nothing it shows)."""
+    registered_ramp, stages = FORMS[request.param]
+    config = {**CONFIG, "registered_ramp": registered_ramp, "config_stages": stages}
+    name = "platform_motion" + {"registered_ramp": "", "direct_ramp": "_direct",
+                                "direct_ramp_1stage": "_direct1"}[request.param]
     return Bench(name, PlatformMotion(**config), config=config)
 
 
@@ -36,7 +43,7 @@ def test_floor_sum():
         assert floor_sum(n, m, a, b) == sum((a * i + b) // m for i in range(n))
 
 
-def closed_loop_stepped(rng, cycles, *, step_width, accel_frac):
+def closed_loop_stepped(rng, cycles, *, step_width, accel_frac, config_stages):
     """One :meth:`MotionModel.step` per cycle against a small plant (a step moves the encoder
     2-4 counts a few cycles later, sometimes not at all), with random commands, faults,
     disturbances and configuration changes. Returns the input events, the output trace and
@@ -45,7 +52,8 @@ def closed_loop_stepped(rng, cycles, *, step_width, accel_frac):
     levels = dict(position=0, target=0, move_steps=0, v_max=cap // 3, v_approach=cap // 12,
                   accel=(cap << accel_frac) // 4000, tolerance=2, settle_ticks=30,
                   timeout_ticks=6000, follow_steps=5, dir_invert=0)
-    model = MotionModel(step_width=step_width, accel_frac=accel_frac, **levels)
+    model = MotionModel(step_width=step_width, accel_frac=accel_frac,
+                        config_stages=config_stages, **levels)
     events, trace, last, pending = {}, [], model.outputs(), []
     pos, steps, stalled, bookkeeping, release = 0, 0, False, True, {}
     for t in range(cycles):
@@ -96,17 +104,18 @@ def closed_loop_stepped(rng, cycles, *, step_width, accel_frac):
     return levels, events, trace, bookkeeping
 
 
-@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("seed", range(6))
 def test_model_fast_path_matches_steps(seed):
     """Replaying the inputs of a cycle-by-cycle closed-loop run through the model's event-driven
     path (quiet cycles jumped: ramps by floor sums, cruise and approach to the next carry,
-    settling, timeouts) gives the same output trace."""
+    settling, timeouts) gives the same output trace (seeds 3..5: one configuration stage)."""
     rng = random.Random(2000 + seed)
     w, f = (MOT_STEP_WIDTH, MOT_ACCEL_FRAC) if seed % 2 else (3, 16)
+    stages = 2 if seed < 3 else 1
     levels, events, trace, bookkeeping = closed_loop_stepped(rng, 80_000, step_width=w,
-                                                             accel_frac=f)
+                                                             accel_frac=f, config_stages=stages)
     assert bookkeeping
-    fast = MotionModel(step_width=w, accel_frac=f, **levels)
+    fast = MotionModel(step_width=w, accel_frac=f, config_stages=stages, **levels)
     assert fast.run(events, 80_000) == trace
     kinds = {name for _, name, _ in trace}
     assert {"step", "dir", "state", "fault", "fault_cause", "steps_issued"} <= kinds
