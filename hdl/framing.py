@@ -135,10 +135,11 @@ class Framer(wiring.Component):
         esc_sent = Signal()
         cur = Signal(8)           # byte to send in this state (before stuffing)
         need_esc = Signal()       # ... which is a flag or an escape
-        # A content byte is taken into a holding register first (with its escape test), so
-        # that ``content.ready`` comes from flip-flops: one byte per two cycles at least, far
-        # more than the UART takes.
-        held, held_data, held_last, held_esc = Signal(), Signal(8), Signal(), Signal()
+        m.d.comb += need_esc.eq((cur == FLAG) | (cur == ESC))
+        # A content byte is taken into a holding register first, so that ``content.ready``
+        # comes from flip-flops and the content's multiplexers end in flip-flops: one byte per
+        # two cycles at least, far more than the UART takes.
+        held, held_data, held_last = Signal(), Signal(8), Signal()
 
         def send_stuffed(on_done):
             """Offer ``cur`` (as ESC, cur ^ 0x20 if needed); run ``on_done`` once it is out."""
@@ -161,14 +162,13 @@ class Framer(wiring.Component):
                         m.d.sync += crc.eq(0xFFFF)
                         m.next = "DATA"
             with m.State("DATA"):
-                m.d.comb += [cur.eq(held_data), need_esc.eq(held_esc)]
+                m.d.comb += cur.eq(held_data)
                 with m.If(~held):
+                    # data and last are taken whatever ``valid`` (they matter only once held)
                     m.d.comb += self.content.ready.eq(1)
-                    with m.If(self.content.valid):
-                        data = self.content.payload.data
-                        m.d.sync += [held.eq(1), held_data.eq(data),
-                                     held_last.eq(self.content.payload.last),
-                                     held_esc.eq((data == FLAG) | (data == ESC))]
+                    m.d.sync += [held.eq(self.content.valid),
+                                 held_data.eq(self.content.payload.data),
+                                 held_last.eq(self.content.payload.last)]
                 with m.Else():
                     def done():
                         m.d.sync += [held.eq(0), crc.eq(crc16_step(crc, cur))]
@@ -176,10 +176,10 @@ class Framer(wiring.Component):
                             m.next = "CRC_HI"
                     send_stuffed(done)
             with m.State("CRC_HI"):
-                m.d.comb += [cur.eq(crc[8:]), need_esc.eq((cur == FLAG) | (cur == ESC))]
+                m.d.comb += cur.eq(crc[8:])
                 send_stuffed(lambda: setattr(m, "next", "CRC_LO"))
             with m.State("CRC_LO"):
-                m.d.comb += [cur.eq(crc[:8]), need_esc.eq((cur == FLAG) | (cur == ESC))]
+                m.d.comb += cur.eq(crc[:8])
                 send_stuffed(lambda: setattr(m, "next", "CLOSE"))
             with m.State("CLOSE"):
                 m.d.comb += [self.tx.valid.eq(1), self.tx.payload.eq(FLAG)]

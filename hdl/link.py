@@ -8,7 +8,7 @@ is busy is dropped and counted (``busy_drops``); the host sends one command and 
 """
 
 from amaranth import Module, Signal, Cat, Const, Mux
-from amaranth.lib import wiring, stream, memory, fifo
+from amaranth.lib import wiring, stream, memory
 from amaranth.lib.wiring import In, Out
 
 from .framing import CONTENT_LAYOUT, Deframer, Framer, BUFFER_DEPTH
@@ -20,34 +20,6 @@ from .regfile import READ_LATENCY
 assert READ_LATENCY == 4, "the executor's READ_WAIT states assume a read latency of 4"
 
 __all__ = ["Link"]
-
-
-class _ShiftSource(wiring.Component):
-    """Sends one frame content held in a shift register: ``load`` takes ``value`` (``nbytes``
-    bytes, first byte in the low bits) when the source is idle."""
-
-    def __init__(self, nbytes):
-        self.nbytes = nbytes
-        super().__init__({
-            "load": In(1), "value": In(8 * nbytes), "busy": Out(1),
-            "content": Out(stream.Signature(CONTENT_LAYOUT)),
-        })
-
-    def elaborate(self, platform):
-        m = Module()
-        shift = Signal(8 * self.nbytes)
-        left = Signal(range(self.nbytes + 1))
-        m.d.comb += [
-            self.busy.eq(left != 0),
-            self.content.valid.eq(left != 0),
-            self.content.payload.data.eq(shift[:8]),
-            self.content.payload.last.eq(left == 1),
-        ]
-        with m.If(self.content.valid & self.content.ready):
-            m.d.sync += [shift.eq(shift >> 8), left.eq(left - 1)]
-        with m.Elif(self.load & (left == 0)):
-            m.d.sync += [shift.eq(self.value), left.eq(self.nbytes)]
-        return m
 
 
 class Link(wiring.Component):
@@ -74,9 +46,8 @@ class Link(wiring.Component):
     """
 
     def __init__(self, *, regs=REGISTERS, pick_ahead=True):
-        #: For fast clocks: pick a record's bytes a cycle ahead into registers (16 flip-flops
-        #: and a second byte multiplexer), so that the record's wide byte multiplexer ends in
-        #: flip-flops instead of the content FIFO's write data. Same bytes, same cycles.
+        #: ``pick_ahead`` no longer changes the logic: every record and fault byte is picked
+        #: into a register before it is offered, for every clock (kept for hdl.instrument).
         self.regs = regs
         self.pick_ahead = pick_ahead
         super().__init__({
@@ -97,19 +68,15 @@ class Link(wiring.Component):
         m.submodules.deframer = deframer = Deframer()
         m.submodules.framer = framer = Framer()
         wiring.connect(m, wiring.flipped(self.rx), deframer.rx)
-        # small FIFOs before and after the framer keep the valid/ready paths short
-        m.submodules.content_fifo = content_fifo = fifo.SyncFIFOBuffered(width=CONTENT_LAYOUT.size,
-                                                                         depth=4)
-        m.submodules.wire_fifo = wire_fifo = fifo.SyncFIFOBuffered(width=8, depth=4)
-        m.d.comb += [
-            framer.content.valid.eq(content_fifo.r_rdy),
-            framer.content.payload.eq(content_fifo.r_data),
-            content_fifo.r_en.eq(framer.content.ready),
-            wire_fifo.w_en.eq(framer.tx.valid), wire_fifo.w_data.eq(framer.tx.payload),
-            framer.tx.ready.eq(wire_fifo.w_rdy),
-            self.tx.valid.eq(wire_fifo.r_rdy), self.tx.payload.eq(wire_fifo.r_data),
-            wire_fifo.r_en.eq(self.tx.ready),
-        ]
+        # The arbiter below feeds the framer directly (the framer's ``content.ready`` comes from
+        # flip-flops); the framer's wire bytes pass one register (``tx.valid`` and ``tx.payload``
+        # from flip-flops; ``framer.tx.ready`` is that register being empty).
+        tx_full = Signal()
+        m.d.comb += [framer.tx.ready.eq(~tx_full), self.tx.valid.eq(tx_full)]
+        with m.If(framer.tx.valid & ~tx_full):
+            m.d.sync += [tx_full.eq(1), self.tx.payload.eq(framer.tx.payload)]
+        with m.Elif(self.tx.ready):
+            m.d.sync += tx_full.eq(0)
         m.d.comb += [
             self.frames_ok.eq(deframer.frames_ok), self.crc_errors.eq(deframer.crc_errors),
             self.framing_errors.eq(deframer.framing_errors), self.busy_drops.eq(deframer.busy_drops),
@@ -337,73 +304,61 @@ class Link(wiring.Component):
                     with m.If(idx + 1 == send_len):
                         m.d.sync += started.eq(0)
 
-        # ---------------- record and fault frames ----------------
-        # records: bytes picked from the FIFO's output, which holds still until popped
-        rec_src = stream.Signature(CONTENT_LAYOUT).create()
-        rec_idx = Signal(range(3 + RECORD_BYTES))
-        last_idx = 2 + RECORD_BYTES
-        if self.pick_ahead:
-            # the index after rec_idx (wrapping) and whether rec_idx is the last, in registers
-            # of their own, so that the byte multiplexers' selects come from flip-flops
-            rec_idx1 = Signal(range(3 + RECORD_BYTES), init=1)
-            rec_last = Signal()
-        else:
-            rec_last = rec_idx == last_idx
+        # ---------------- record and fault frames: one byte source ----------------
+        # A frame's byte ``i`` is byte ``i`` of version, type, 0 and the body: the record on the
+        # record FIFO's output (which holds still until it is popped) or the fault status copied
+        # when the frame began. Each byte is picked into a register (``rf_byte``) before it is
+        # offered, so the byte multiplexer ends in flip-flops.
+        rf_fault = Signal()                         # this frame is a FAULT frame
+        rf_idx = Signal(range(3 + RECORD_BYTES))    # index of the byte in (or next in) rf_byte
+        rf_full = Signal()                          # rf_byte holds byte rf_idx
+        rf_byte, rf_last = Signal(8), Signal()
+        fault_pending = Signal()
+        fault_value = Signal(32)                    # status of the latest fault event
+        fault_sent = Signal(32)                     # ... copied when its frame begins
         rec_bytes = Cat(Const(PROTOCOL_VERSION, 8), Const(FrameType.RECORD, 8), Const(0, 8),
                         self.records.payload.as_value())
-        advance = rec_src.valid & rec_src.ready
-        # The record is popped in the cycle after its last byte (from a register, so that
-        # none of the content FIFO's and the arbiter's logic reaches the record FIFO's); in
-        # that cycle no frame starts on it.
+        fault_bytes = Cat(Const(PROTOCOL_VERSION, 8), Const(FrameType.FAULT, 8), Const(0, 8),
+                          fault_sent)
+        frame_bytes = Cat(Mux(rf_fault, fault_bytes, rec_bytes[:len(fault_bytes)]),
+                          rec_bytes[len(fault_bytes):])
+        with m.If(~rf_full):
+            m.d.sync += [rf_byte.eq(frame_bytes.word_select(rf_idx, 8)), rf_full.eq(1),
+                         rf_last.eq(rf_idx == Mux(rf_fault, 2 + 4, 2 + RECORD_BYTES))]
+        # The record is popped in the cycle after its last byte was taken (from a register, so
+        # that none of the arbiter's logic reaches the record FIFO's); in that cycle no frame
+        # starts on it.
         popping = Signal()
-        m.d.sync += popping.eq(advance & rec_last)
-        m.d.comb += [
-            rec_src.valid.eq(self.stream_enable & self.records.valid & ~popping),
-            rec_src.payload.last.eq(rec_last),
-            self.records.ready.eq(popping),
-        ]
-        if self.pick_ahead:
-            # Both candidates of the next cycle's byte, picked from registers only: the byte of
-            # this index and that of the next; the next cycle takes one by whether this one
-            # advanced. (The first three bytes are constants, so a record that has just come
-            # is read from the FIFO's output only from the cycle after, when it holds still.)
-            this_byte, next_byte, advanced = Signal(8), Signal(8), Signal()
-            m.d.sync += [this_byte.eq(rec_bytes.word_select(rec_idx, 8)),
-                         next_byte.eq(rec_bytes.word_select(rec_idx1, 8)),
-                         advanced.eq(advance)]
-            m.d.comb += rec_src.payload.data.eq(Mux(advanced, next_byte, this_byte))
-        else:
-            m.d.comb += rec_src.payload.data.eq(rec_bytes.word_select(rec_idx, 8))
-        with m.If(advance):
-            m.d.sync += rec_idx.eq(Mux(rec_last, 0, rec_idx + 1))
-            if self.pick_ahead:
-                m.d.sync += [rec_idx1.eq(Mux(rec_idx1 == last_idx, 0, rec_idx1 + 1)),
-                             rec_last.eq(rec_idx1 == last_idx)]
-        m.submodules.fault_src = fault_src = _ShiftSource(3 + 4)
-        fault_pending = Signal()
-        fault_value = Signal(32)
+        m.d.sync += popping.eq(0)
+        m.d.comb += self.records.ready.eq(popping)
         with m.If(self.fault_event):
             m.d.sync += [fault_pending.eq(1), fault_value.eq(self.fault_status)]
-        with m.Elif(fault_pending & ~fault_src.busy):
-            m.d.sync += fault_pending.eq(0)
-        m.d.comb += [
-            fault_src.value.eq(Cat(Const(PROTOCOL_VERSION, 8), Const(FrameType.FAULT, 8), Const(0, 8),
-                                   fault_value)),
-            fault_src.load.eq(fault_pending),
-        ]
 
         # ---------------- arbiter: one whole frame at a time ----------------
-        sources = [resp_src, fault_src.content, rec_src]
-        owner = Signal(range(len(sources) + 1), init=len(sources))   # len(sources): nobody
-        with m.If(owner == len(sources)):
-            for i, src in reversed(list(enumerate(sources))):
-                with m.If(src.valid):
-                    m.d.sync += owner.eq(i)
-        for i, src in enumerate(sources):
-            with m.If(owner == i):
-                m.d.comb += [content_fifo.w_en.eq(src.valid),
-                             content_fifo.w_data.eq(src.payload.as_value()),
-                             src.ready.eq(content_fifo.w_rdy)]
-                with m.If(src.valid & content_fifo.w_rdy & src.payload.last):
-                    m.d.sync += owner.eq(len(sources))
+        # priority: response, fault, record; the owner is kept one-hot in flip-flops
+        own_resp, own_rf = Signal(), Signal()
+        rec_ready = self.stream_enable & self.records.valid & ~popping
+        with m.If(~own_resp & ~own_rf):
+            with m.If(resp_src.valid):
+                m.d.sync += own_resp.eq(1)
+            with m.Elif(fault_pending | rec_ready):
+                m.d.sync += [own_rf.eq(1), rf_fault.eq(fault_pending), rf_idx.eq(0),
+                             rf_full.eq(0)]
+                with m.If(fault_pending):
+                    m.d.sync += fault_sent.eq(fault_value)
+                    with m.If(~self.fault_event):
+                        m.d.sync += fault_pending.eq(0)
+        content = framer.content
+        with m.If(own_resp):
+            m.d.comb += [content.valid.eq(resp_src.valid), content.payload.eq(resp_src.payload),
+                         resp_src.ready.eq(content.ready)]
+            with m.If(resp_src.valid & content.ready & resp_src.payload.last):
+                m.d.sync += own_resp.eq(0)
+        with m.Else():
+            m.d.comb += [content.valid.eq(own_rf & rf_full), content.payload.data.eq(rf_byte),
+                         content.payload.last.eq(rf_last)]
+            with m.If(own_rf & rf_full & content.ready):
+                m.d.sync += [rf_full.eq(0), rf_idx.eq(rf_idx + 1)]
+                with m.If(rf_last):
+                    m.d.sync += [own_rf.eq(0), popping.eq(~rf_fault)]
         return m
