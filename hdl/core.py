@@ -43,6 +43,11 @@ class AcquisitionCore(wiring.Component):
         Latched records, oldest first.
     mark, mark_record : Out(1), Out(RECORD_LAYOUT)
         Strobe and record of every mark crossing, FIFO or not (one cycle after the crossing).
+    sample, sample_record : Out(1), Out(RECORD_LAYOUT)
+        The same, as early as the FIFO's write port has them: with ``record_stage`` the same
+        as ``mark``, ``mark_record``; without, in the crossing's cycle (one cycle before
+        ``mark``) and with no flip-flops of their own (for the accumulator, which keeps its own
+        copy of what it needs).
     timebase : Out(64)
         Ticks since reset.
     rlg_count, bias_count, plat_count : Out(signed(32))
@@ -71,6 +76,7 @@ class AcquisitionCore(wiring.Component):
             "plat_moving": In(1), "seq_state": In(3), "clear_errors": In(1),
             "records": Out(stream.Signature(RECORD_LAYOUT)),
             "mark": Out(1), "mark_record": Out(RECORD_LAYOUT),
+            "sample": Out(1), "sample_record": Out(RECORD_LAYOUT),
             "timebase": Out(TIMEBASE_WIDTH),
             "rlg_count": Out(signed(COUNT_WIDTH)),
             "bias_count": Out(signed(COUNT_WIDTH)),
@@ -179,5 +185,7 @@ class AcquisitionCore(wiring.Component):
             self.seq.eq(latch.seq),
             self.mark.eq(latch.mark),
             self.mark_record.eq(latch.mark_record),
+            self.sample.eq(latch.rec_mark),
+            self.sample_record.eq(latch.rec_data),
         ]
         return m

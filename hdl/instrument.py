@@ -150,7 +150,10 @@ class Instrument(wiring.Component):
             motion.clear.eq(cmd[Command.CLEAR_FAULTS.bit_length() - 1]),
             motion.estop.eq(inputs["estop"]), motion.drive_fault.eq(inputs["plat_fault"]),
 
-            acc.sample_valid.eq(core.mark), acc.record.eq(core.mark_record),
+            # every mark's record as early as the core has it (without the core's record stage,
+            # the iCE40's, a cycle before ``mark``: the accumulator's entry buffer is then the
+            # only copy of the record's fields it reads)
+            acc.sample_valid.eq(core.sample), acc.record.eq(core.sample_record),
             acc.start.eq(cmd[Command.ACC_START.bit_length() - 1]),
             acc.n.eq(regs.acc_n), acc.m.eq(regs.acc_m), acc.k_fixed.eq(regs.acc_k),
             acc.bias_cpr.eq(regs.bias_cpr),
@@ -163,8 +166,8 @@ class Instrument(wiring.Component):
         acc_first_seq = Signal(32)
         with m.If(acc.start):
             m.d.sync += acc_armed.eq(1)
-        with m.Elif(acc_armed & core.mark):
-            m.d.sync += [acc_armed.eq(0), acc_first_seq.eq(core.mark_record.seq)]
+        with m.Elif(acc_armed & core.sample):
+            m.d.sync += [acc_armed.eq(0), acc_first_seq.eq(core.sample_record.seq)]
 
         # --- faults: FAULT_STATUS, and a FAULT frame whenever a fault appears ---
         # ``record_lost``: the lost-record total has changed since the last fault event. The

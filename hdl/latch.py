@@ -71,6 +71,12 @@ class RevolutionLatch(wiring.Component):
     mark, mark_record : Out(1), Out(RECORD_LAYOUT)
         Strobe, one cycle after every mark crossing, with its record, whether or not the FIFO
         took it (for the sequencer and the accumulator).
+    rec_mark : Out(1)
+        Strobe: ``rec_data`` holds a mark's record, whether or not the FIFO takes it. With
+        ``stage`` it is ``mark`` (and ``rec_data`` is ``mark_record``); without, it comes in the
+        crossing's cycle, a cycle before ``mark``, and ``rec_data`` has no flip-flops of its
+        own: a consumer that keeps what it needs saves a copy of the record (the iCE40's
+        accumulator).
     index_seen, plat_homed : Out(1)
         The bias / platform index has been seen since reset.
     phase : Out(24)
@@ -93,7 +99,7 @@ class RevolutionLatch(wiring.Component):
             "bias_cpr": In(PHASE_WIDTH), "mark_pos": In(PHASE_WIDTH),
             "plat_moving": In(1), "seq_state": In(3),
             "rec_data": Out(RECORD_LAYOUT), "rec_en": Out(1), "rec_rdy": In(1),
-            "rec_taken": Out(1), "plat_load": Out(1),
+            "rec_taken": Out(1), "rec_mark": Out(1), "plat_load": Out(1),
             "mark": Out(1), "mark_record": Out(RECORD_LAYOUT),
             "index_seen": Out(1), "plat_homed": Out(1),
             "phase": Out(PHASE_WIDTH),
@@ -266,11 +272,11 @@ class RevolutionLatch(wiring.Component):
             # One register stage between the latch and the FIFO: ``rec_rdy`` must say whether
             # there is room for a record in the next cycle, counting the one this stage writes.
             m.d.sync += [self.rec_en.eq(written), self.rec_data.eq(rec)]
-            m.d.comb += self.mark_record.eq(self.rec_data)
+            m.d.comb += [self.mark_record.eq(self.rec_data), self.rec_mark.eq(self.mark)]
         else:
             # The FIFO takes the record straight away; only what reads ``mark_record`` keeps
             # flip-flops of it (the rest have no load).
-            m.d.comb += [self.rec_en.eq(written), self.rec_data.eq(rec)]
+            m.d.comb += [self.rec_en.eq(written), self.rec_data.eq(rec), self.rec_mark.eq(mark)]
             m.d.sync += self.mark_record.eq(rec)
 
         with m.If(mark):

@@ -127,3 +127,28 @@ class StreamMonitor:
                 continue
             if int(self.ready.value):
                 self.items.append(self.decode(int(self.payload.value)))
+
+
+class StrobeMonitor:
+    """Collects ``(tick, decode(value))`` for every cycle in which the 1-bit ``strobe`` is high.
+
+    Samples in the middle of each cycle; wakes on ``strobe`` rising and then follows it cycle by
+    cycle while it stays high.
+    """
+
+    def __init__(self, tb, strobe, value, decode):
+        self.tb = tb
+        self.strobe = getattr(tb.dut, strobe)
+        self.value = getattr(tb.dut, value)
+        self.decode = decode
+        self.items = []
+
+    async def run(self):
+        clk = self.tb.dut.clk
+        while True:
+            await FallingEdge(clk)
+            await ReadOnly()
+            if not int(self.strobe.value):
+                await RisingEdge(self.strobe)
+                continue
+            self.items.append((self.tb.tick_now(), self.decode(int(self.value.value))))

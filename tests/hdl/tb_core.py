@@ -8,7 +8,7 @@ from cocotb.triggers import RisingEdge, ReadOnly, with_timeout
 from hdl.params import CoreParams
 from hdl.record import record_from_int, RECORD_LAYOUT
 from sim.core_model import CoreModel
-from tb_common import ClockedTB, PinDriver, StreamMonitor, bench_config
+from tb_common import ClockedTB, PinDriver, StreamMonitor, StrobeMonitor, bench_config
 from bench_params import BIAS_CPR, MARK_POS, SEED, RANDOM_RLG_EDGES
 import scenarios as sc
 
@@ -36,11 +36,15 @@ class CoreTB(ClockedTB):
                      "plat_moving", "seq_state", "clear_errors"):
             getattr(dut, name).value = 0
         self.monitor = StreamMonitor(self, "records", record_from_int)
+        self.marks = StrobeMonitor(self, "mark", "mark_record", record_from_int)
+        self.samples = StrobeMonitor(self, "sample", "sample_record", record_from_int)
 
     async def run(self, scenario, *, stall=None):
         """Play ``scenario``; with ``stall=(start, stop)`` the reader takes nothing in between."""
         await self.start()
         cocotb.start_soon(self.monitor.run())
+        cocotb.start_soon(self.marks.run())
+        cocotb.start_soon(self.samples.run())
         changes = dict(scenario.edges)
         changes.update(scenario.controls)
         driver = PinDriver(self, changes)
@@ -77,6 +81,20 @@ class CoreTB(ClockedTB):
             "plat_homed": bool(int(d.plat_homed.value)),
             "phase": int(d.phase.value),
         }
+
+
+def check_marks(tb, streamed):
+    """``mark``/``mark_record`` carry every crossing's record, the FIFO's and the lost ones;
+    ``sample``/``sample_record`` the same records, in the same cycle with the record stage, a
+    cycle earlier without it."""
+    lag = 0 if PARAMS.record_stage else 1
+    marks, samples = tb.marks.items, tb.samples.items
+    assert marks, "no mark strobe"
+    assert samples == [(tick - lag, rec) for tick, rec in marks], (samples[:3], marks[:3])
+    by_seq = {rec["seq"]: rec for _, rec in marks}
+    assert len(by_seq) == len(marks)
+    for rec in streamed:
+        assert by_seq.get(rec["seq"]) == rec, rec
 
 
 def scoreboard(expected, actual):
@@ -127,6 +145,7 @@ async def random_against_model(dut):
     actual = await tb.run(scen)
     scoreboard(expected.records, actual)
     check_status(expected, await tb.status())
+    check_marks(tb, actual)
     # the stimulus reached what it is meant to exercise
     recs = expected.records
     deltas = {r["bias_delta"] for r in recs}
@@ -150,6 +169,7 @@ async def run_directed(dut, scenario, *, stall=None):
     actual = await tb.run(scenario, stall=stall)
     scoreboard(expected.records, actual)
     check_status(expected, await tb.status())
+    check_marks(tb, actual)
     return tb, actual
 
 
@@ -288,6 +308,7 @@ async def fifo_overflow_while_nobody_reads(dut):
     assert (recs[kept]["seq"] - recs[kept - 1]["seq"]) & 0xFFFF_FFFF == lost + 1
     assert (await tb.status())["lost_total"] == (PARAMS.lost_init + lost) & 0xFFFF_FFFF
     assert recs[kept + 1]["lost"] == 0
+    assert len(tb.marks.items) == len(recs) + lost      # the lost ones too
 
 
 @cocotb.test()
