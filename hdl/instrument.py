@@ -47,6 +47,9 @@ class InstrumentParams:
     acc_registered_operand: bool = True
     #: The ramp keeps a registered choice of its increment (hdl.motion; for fast clocks).
     motion_registered_ramp: bool = True
+    #: Register stages of the motion's configuration (hdl.motion ``config_stages``: 2 for fast
+    #: clocks, 1 saves 128 flip-flops).
+    motion_config_stages: int = 2
     #: The link picks record bytes a cycle ahead (:class:`hdl.link.Link` ``pick_ahead``).
     link_pick_ahead: bool = True
     #: BOARD_FLAGS value.
@@ -93,7 +96,8 @@ class Instrument(wiring.Component):
         m.submodules.core = core = AcquisitionCore(params=p.core)
         m.submodules.seq = seq = BiasSequencer()
         m.submodules.motion = motion = PlatformMotion(step_width=p.step_width,
-                                                      registered_ramp=p.motion_registered_ramp)
+                                                      registered_ramp=p.motion_registered_ramp,
+                                                      config_stages=p.motion_config_stages)
         m.submodules.acc = acc = MovingAverageAccumulator(
             registered_operand=p.acc_registered_operand)
         m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)

@@ -191,7 +191,8 @@ class AcquisitionTop(Elaboratable):
             clock_hz=round(f_clk), baud=self.baud, build_hash=self.build_hash,
             core=replace(self.params, record_stage=self.params.record_stage and fast,
                          mark_lookahead=self.params.mark_lookahead and fast),
-            acc_registered_operand=fast, motion_registered_ramp=fast, link_pick_ahead=fast))
+            acc_registered_operand=fast, motion_registered_ramp=fast,
+            motion_config_stages=2 if fast else 1, link_pick_ahead=fast))
         for name in PIN_NAMES + INPUT_NAMES:
             m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
         for name in OUTPUT_NAMES:

@@ -1,5 +1,7 @@
 """Parameters of the full-board bench (tb_instrument.py), in one place for runner and bench."""
 
+from dataclasses import replace
+
 from hdl.instrument import InstrumentParams
 from hdl.params import CoreParams
 
@@ -12,6 +14,14 @@ PARAMS = InstrumentParams(
     board_flags=2,                     # BoardFlag.RTL
     build_hash=0x0123_4567_89AB_CDEF,
 )
+
+#: The same board in the form the iCE40 build uses (hdl.top: no pipeline stages for fast clocks).
+SMALL_PARAMS = replace(
+    PARAMS, core=replace(PARAMS.core, record_stage=False, mark_lookahead=False),
+    acc_registered_operand=False, motion_registered_ramp=False, motion_config_stages=1,
+    link_pick_ahead=False)
+#: The forms the bench runs: name -> parameters.
+FORMS = {"fast": PARAMS, "small": SMALL_PARAMS}
 
 #: The bench's instrument: bias-encoder counts per revolution, ticks per bias count, ticks per
 #: RLG count (at the table's rate), RLG counts per table revolution.

@@ -3,15 +3,17 @@
 import pytest
 
 from hdl.instrument import Instrument
-from instrument_params import PARAMS
+from instrument_params import FORMS
 from runner import Bench, cocotb_tests
 
 pytestmark = pytest.mark.cocotb
 
 
-@pytest.fixture(scope="module")
-def board_bench():
-    return Bench("instrument", Instrument(params=PARAMS))
+@pytest.fixture(scope="module", params=sorted(FORMS))
+def board_bench(request):
+    """The board in the ECP5's form ("fast") and in the iCE40's ("small")."""
+    name = "instrument" if request.param == "fast" else f"instrument_{request.param}"
+    return Bench(name, Instrument(params=FORMS[request.param]))
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_instrument"))
