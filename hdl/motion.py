@@ -60,7 +60,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 __all__ = ["PlatformMotion", "MotionState", "MOT_CAUSE_TIMEOUT", "MOT_CAUSE_FOLLOW",
-           "MOT_CAUSE_ESTOP", "MOT_CAUSE_DRIVE", "velocity_cap"]
+           "MOT_CAUSE_ESTOP", "MOT_CAUSE_DRIVE", "velocity_cap", "gt_const"]
 
 
 class MotionState(enum.IntEnum):
@@ -86,6 +86,29 @@ def velocity_cap(step_width):
     """Largest NCO increment the controller uses: a carry at most every ``2 * step_width``
     ticks."""
     return (1 << 32) // (2 * step_width)
+
+
+def gt_const(value, const):
+    """``value > const`` (unsigned, ``const`` an int) as a sum of products of ``value``'s bits,
+    so that synthesis builds a small LUT tree instead of a carry chain: ``value`` exceeds
+    ``const`` where, above its first bit that differs, both agree and that bit is set in
+    ``value``."""
+    width = len(value)
+    if const < 0:
+        return Const(1)
+    if const >= (1 << width) - 1:
+        return Const(0)
+    terms, prefix = [], Const(1)
+    for i in reversed(range(width)):
+        if (const >> i) & 1:
+            prefix = prefix & value[i]
+        else:
+            terms.append(prefix & value[i])
+            prefix = prefix & ~value[i]
+    result = terms[0]
+    for term in terms[1:]:
+        result = result | term
+    return result
 
 
 class PlatformMotion(wiring.Component):
@@ -187,8 +210,8 @@ class PlatformMotion(wiring.Component):
         # first stage's registers themselves, only the derived limits hi2, lo2 are registered ---
         vmax1, vapp1, acc1 = Signal(32), Signal(32), Signal(32)
         m.d.sync += [
-            vmax1.eq(Mux(self.v_max > cap, cap, self.v_max)),
-            vapp1.eq(Mux(self.v_approach > cap, cap, self.v_approach)),
+            vmax1.eq(Mux(gt_const(self.v_max, cap), cap, self.v_max)),
+            vapp1.eq(Mux(gt_const(self.v_approach, cap), cap, self.v_approach)),
             acc1.eq(self.accel),
         ]
         vmax_w, vapp_w = Signal(signed(W + 1)), Signal(W + 1)
@@ -205,9 +228,16 @@ class PlatformMotion(wiring.Component):
         within, up = Signal(), Signal()
         pos_prev = Signal(signed(32))
         moved = Signal()
+        # |err| <= tolerance (< 2**16) on 16 bits: err = e + 2**16 * h (e = bits 0..15, h the
+        # signed rest) is within for h = 0 and e <= tolerance, or for h = -1 and
+        # e + tolerance >= 2**16 (the carry out of a 16-bit sum), and never otherwise
+        e_lo, e_hi = err[:16], err[16:]
+        e_sum = Signal(17)
+        m.d.comb += e_sum.eq(e_lo + self.tolerance)
         m.d.sync += [
             err.eq(self.target - self.position),
-            within.eq((err <= self.tolerance) & (err >= -self.tolerance)),
+            within.eq(((e_hi == 0) & (e_lo <= self.tolerance))
+                      | ((e_hi == 0xFFFF) & e_sum[16])),
             up.eq(~err[31]),
             pos_prev.eq(self.position),
         ]
@@ -354,13 +384,26 @@ class PlatformMotion(wiring.Component):
             with m.Elif(in_decel):
                 m.d.sync += [inc_lim.eq(vapp2), at_lim.eq(le_lo), inc_ramp.eq(inc - acc2)]
         else:
-            m.d.comb += [ge_hi.eq(inc >= hi2), le_lo.eq(inc <= lo2)]
-            with m.If(~main):
-                m.d.sync += inc.eq(vapp2)
-            with m.Elif(in_accel):
-                m.d.sync += inc.eq(Mux(ge_hi, vmax2, inc + acc2))
-            with m.Elif(in_decel):
-                m.d.sync += inc.eq(Mux(le_lo, vapp2, inc - acc2))
+            # one adder for both ramps (inc + acc2; inc - acc2 = inc + ~acc2 + 1, the 1 a carry
+            # from a bit below both operands) and one comparator, against the present ramp's
+            # limit: ACCEL inc >= hi2; DECEL inc <= lo2, i.e. not inc >= lo2 + 1 (lo2p1)
+            lo2p1 = Signal(W + 1)
+            m.d.sync += lo2p1.eq((Cat(1, vapp_w) + Cat(1, acc1))[1:])
+            addend, ramped = Signal(W), Signal(W)
+            lim = Signal(signed(W + 2))
+            ge_lim, ramping = Signal(), Signal()
+            m.d.comb += [
+                addend.eq(acc2 ^ in_decel.replicate(W)),
+                ramped.eq((Cat(in_decel, inc) + Cat(in_decel, addend))[1:]),
+                lim.eq(Mux(in_accel, hi2, lo2p1)),
+                ge_lim.eq(inc >= lim),
+                ge_hi.eq(ge_lim), le_lo.eq(~ge_lim),
+                ramping.eq(in_accel | in_decel),
+            ]
+            with m.If(~main | (ramping & (ge_lim ^ in_decel))):    # ~main: not in_accel
+                m.d.sync += inc.eq(Mux(in_accel, vmax2, vapp2))
+            with m.Elif(ramping):
+                m.d.sync += inc.eq(ramped)
 
         # --- steps since the encoder last moved: read (registered, by ``not_following_r``)
         # only while moving, cleared when a move starts, so kept apart from the state
@@ -406,7 +449,7 @@ class PlatformMotion(wiring.Component):
                 with m.Case(S.APPROACH):
                     with m.If(within):
                         m.d.sync += [*goto(S.SETTLING), settle_rem.eq(self.settle_ticks),
-                                     settle_last.eq(self.settle_ticks <= 1)]
+                                     settle_last.eq(~gt_const(self.settle_ticks, 1))]
                     with m.Elif(app_turn_q):
                         m.d.sync += self.dir.eq(~self.dir)
                 with m.Case(S.SETTLING):
@@ -416,5 +459,5 @@ class PlatformMotion(wiring.Component):
                         m.d.sync += [*goto(S.DONE), self.settled.eq(1)]
                     with m.Else():
                         m.d.sync += [settle_rem.eq(settle_rem - 1),
-                                     settle_last.eq(settle_rem <= 2)]
+                                     settle_last.eq(~gt_const(settle_rem, 2))]
         return m

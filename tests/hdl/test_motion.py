@@ -5,7 +5,10 @@ import random
 
 import pytest
 
-from hdl.motion import PlatformMotion
+from amaranth import Module, Signal
+from amaranth.sim import Simulator
+
+from hdl.motion import PlatformMotion, gt_const, velocity_cap
 from sim.motion_model import MotionModel, OUTPUTS, floor_sum
 from runner import Bench, cocotb_tests
 from control_params import MOT_STEP_WIDTH, MOT_ACCEL_FRAC
@@ -128,3 +131,29 @@ def test_case_names_unambiguous():
     or running one would also run the other."""
     names = cocotb_tests("tb_motion")
     assert not [(a, b) for a in names for b in names if a != b and b.endswith(a)]
+
+
+def test_gt_const():
+    """The carry-free constant comparator against Python's ``>``: the velocity caps of several
+    step widths and edge constants, at the values around each constant and at random ones."""
+    rng = random.Random(11)
+    consts = [velocity_cap(w) for w in (1, 3, 4, 100)] + [0, 1, 2, 5, 0xFFFF_FFFE, 0xFFFF_FFFF]
+    v, outs = Signal(32), []
+    m = Module()
+    for c in consts:
+        o = Signal()
+        m.d.comb += o.eq(gt_const(v, c))
+        outs.append(o)
+    values = [x & 0xFFFF_FFFF for c in consts for x in range(c - 3, c + 4)]
+    values += [rng.randrange(1 << 32) for _ in range(300)] + [0, 0xFFFF_FFFF]
+    bad = []
+
+    async def bench(ctx):
+        for x in values:
+            ctx.set(v, x)
+            bad.extend((x, c) for c, o in zip(consts, outs) if ctx.get(o) != int(x > c))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert not bad, bad[:5]
