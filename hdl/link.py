@@ -107,7 +107,7 @@ class Link(wiring.Component):
         nb = Signal(3)                   # cycles (WRITE_FETCH) or bytes (READ_DATA) of the word done
         out_len = Signal(9)              # response bytes written
         err_code = Signal(8)
-        send_len = Signal(9)
+        send_last = Signal(9)            # index of the response's last byte
         send_go = Signal()
         send_busy = Signal()
 
@@ -240,11 +240,13 @@ class Link(wiring.Component):
             with m.State("READ_WAIT4"):
                 m.next = "READ_DATA"
             with m.State("READ_DATA"):
+                # the word's bytes leave from its low byte, shifted down as in WRITE_FETCH
                 with m.If(nb == 0):
                     m.d.sync += word.eq(self.r_data)
                     emit(self.r_data[:8])
                 with m.Else():
-                    emit(word.word_select(nb, 8))
+                    m.d.sync += word.eq(Cat(word[8:], rx_byte))
+                    emit(word[8:16])
                 m.d.sync += nb.eq(nb + 1)
                 with m.If(nb == 3):
                     m.d.sync += k.eq(k + 1)
@@ -275,7 +277,7 @@ class Link(wiring.Component):
 
             with m.State("SEND"):
                 m.d.comb += send_go.eq(1)
-                m.d.sync += send_len.eq(out_len)
+                m.d.sync += send_last.eq(out_len - 1)
                 m.next = "SENDING"
             with m.State("SENDING"):
                 with m.If(~send_busy & ~send_go):
@@ -298,10 +300,10 @@ class Link(wiring.Component):
                 m.d.sync += [byte.eq(tx_r.data), fetched.eq(2)]
             with m.Else():
                 m.d.comb += [resp_src.valid.eq(1), resp_src.payload.data.eq(byte),
-                             resp_src.payload.last.eq(idx + 1 == send_len)]
+                             resp_src.payload.last.eq(idx == send_last)]
                 with m.If(resp_src.ready):
                     m.d.sync += [idx.eq(idx + 1), fetched.eq(0)]
-                    with m.If(idx + 1 == send_len):
+                    with m.If(idx == send_last):
                         m.d.sync += started.eq(0)
 
         # ---------------- record and fault frames: one byte source ----------------
@@ -310,8 +312,9 @@ class Link(wiring.Component):
         # when the frame began. Each byte is picked into a register (``rf_byte``) before it is
         # offered, so the byte multiplexer ends in flip-flops.
         rf_fault = Signal()                         # this frame is a FAULT frame
-        rf_idx = Signal(range(3 + RECORD_BYTES))    # index of the byte in (or next in) rf_byte
-        rf_full = Signal()                          # rf_byte holds byte rf_idx
+        nbytes = 3 + RECORD_BYTES
+        rf_hot = Signal(nbytes, init=1)             # one-hot index of the byte in (or next in) rf_byte
+        rf_full = Signal()                          # rf_byte holds the byte of rf_hot
         rf_byte, rf_last = Signal(8), Signal()
         fault_pending = Signal()
         fault_value = Signal(32)                    # status of the latest fault event
@@ -322,9 +325,15 @@ class Link(wiring.Component):
                           fault_sent)
         frame_bytes = Cat(Mux(rf_fault, fault_bytes, rec_bytes[:len(fault_bytes)]),
                           rec_bytes[len(fault_bytes):])
+        # an AND-OR multiplexer on the one-hot index (fewer iCE40 cells than a binary one)
+        terms = [Mux(rf_hot[j], frame_bytes[8 * j:8 * j + 8], 0) for j in range(nbytes)]
+        while len(terms) > 1:                       # a balanced OR tree
+            terms = [terms[i] | terms[i + 1] if i + 1 < len(terms) else terms[i]
+                     for i in range(0, len(terms), 2)]
+        picked = terms[0]
         with m.If(~rf_full):
-            m.d.sync += [rf_byte.eq(frame_bytes.word_select(rf_idx, 8)), rf_full.eq(1),
-                         rf_last.eq(rf_idx == Mux(rf_fault, 2 + 4, 2 + RECORD_BYTES))]
+            m.d.sync += [rf_byte.eq(picked), rf_full.eq(1),
+                         rf_last.eq(Mux(rf_fault, rf_hot[2 + 4], rf_hot[2 + RECORD_BYTES]))]
         # The record is popped in the cycle after its last byte was taken (from a register, so
         # that none of the arbiter's logic reaches the record FIFO's); in that cycle no frame
         # starts on it.
@@ -342,7 +351,7 @@ class Link(wiring.Component):
             with m.If(resp_src.valid):
                 m.d.sync += own_resp.eq(1)
             with m.Elif(fault_pending | rec_ready):
-                m.d.sync += [own_rf.eq(1), rf_fault.eq(fault_pending), rf_idx.eq(0),
+                m.d.sync += [own_rf.eq(1), rf_fault.eq(fault_pending), rf_hot.eq(1),
                              rf_full.eq(0)]
                 with m.If(fault_pending):
                     m.d.sync += fault_sent.eq(fault_value)
@@ -358,7 +367,7 @@ class Link(wiring.Component):
             m.d.comb += [content.valid.eq(own_rf & rf_full), content.payload.data.eq(rf_byte),
                          content.payload.last.eq(rf_last)]
             with m.If(own_rf & rf_full & content.ready):
-                m.d.sync += [rf_full.eq(0), rf_idx.eq(rf_idx + 1)]
+                m.d.sync += [rf_full.eq(0), rf_hot.eq(rf_hot << 1)]
                 with m.If(rf_last):
                     m.d.sync += [own_rf.eq(0), popping.eq(~rf_fault)]
         return m

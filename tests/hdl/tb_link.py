@@ -231,3 +231,48 @@ async def records_and_faults_stream(dut):
     faults = [f for f in frames if f.type == FrameType.FAULT]
     assert [int.from_bytes(f.body, "little") for f in records] == recs
     assert [f.body for f in faults] == [struct.pack("<I", 0x25)]
+
+
+@cocotb.test()
+async def stream_off_during_record_frame(dut):
+    """The stream switched off while a record frame is on its way: the frame still goes out
+    whole (and the record is popped), then the STREAM_ACK, byte for byte as the model says;
+    the next record waits."""
+    tb = LinkTB(dut)
+    await tb.start()
+    await tb.transact(stream_command(1, True))
+    rng = random.Random(11)
+    rec, rec2 = rng.getrandbits(384), rng.getrandbits(384)
+    before = len(tb.tx.items)
+    await FallingEdge(dut.clk)
+    dut.tx__ready.value = 0                  # the UART stalls: the frame cannot finish yet
+    dut.records__payload.value = rec
+    dut.records__valid.value = 1
+    for _ in range(20):                      # the frame has begun (its flag is offered)
+        await FallingEdge(dut.clk)
+    assert int(dut.records__ready.value) == 0
+    off = stream_command(2, False)
+    expected_ack = tb.model.feed(off)
+    await tb.send(off)                       # STREAM_CTRL is 0 while the record frame is open
+    for _ in range(40):
+        await FallingEdge(dut.clk)
+    assert int(dut.stream_ctrl.value) == 0
+    dut.tx__ready.value = 1
+    popped = 0
+    for _ in range(600):
+        await ReadOnly()
+        if int(dut.records__ready.value):
+            popped += 1
+            await RisingEdge(dut.clk)
+            await FallingEdge(dut.clk)
+            dut.records__payload.value = rec2          # a second record, which must wait
+        else:
+            await FallingEdge(dut.clk)
+    got = bytes(tb.tx.items[before:])
+    frames = Deframer().feed(got)
+    assert popped == 1
+    assert [f.type for f in frames] == [FrameType.RECORD, FrameType.STREAM_ACK], got.hex()
+    assert int.from_bytes(frames[0].body, "little") == rec
+    assert got.endswith(expected_ack) and got == LinkModel.record_frame(
+        record_from_int(rec)) + expected_ack
+    dut.records__valid.value = 0
