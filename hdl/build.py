@@ -67,6 +67,9 @@ NEXTPNR_OPTS = ["--timing-allow-fail", "--seed", "1", "--report", NEXTPNR_REPORT
 #: The order is fixed, so a build is still a function of its plan; the report says which seed
 #: won and what each one tried reached.
 SEEDS = (1, 2, 3, 4)
+#: Wall-clock limit of one nextpnr run, s (a whole ECP5 instrument placement takes about 4 min
+#: on a 2-core machine); see :func:`_run_toolchain`.
+PNR_TIMEOUT_S = 900
 #: The fmax the seed sweep aims for, as a multiple of the system clock: a 20 % margin for both
 #: variants (the bring-up core's test asks for 120 MHz on the ECP5, and so does issue 3 of the
 #: whole instrument). A build that reaches it on no seed keeps its best seed.
@@ -368,41 +371,66 @@ def _fmax_of(out_dir, clock_mhz):
     return _pick_clock(nextpnr.get("fmax", {}), clock_mhz)[1]
 
 
-def _rerun_seeds(out_dir, env, family, clock_mhz, seeds=SEEDS, *, goal_mhz=None):
-    """Place and route the netlist again with the next seeds while fmax is below ``goal_mhz``
-    (default: the clock), keeping the first seed that reaches it (or else the best); then pack
-    the bitstream of the one kept. Returns ``(seed, attempts)``, attempts as
-    ``[{"seed", "fmax_mhz"}]``."""
+class PlaceRouteTimeout(RuntimeError):
+    """nextpnr ran past :data:`PNR_TIMEOUT_S` on every seed."""
+
+
+def _run_toolchain(out_dir, env, family, clock_mhz, seeds=SEEDS, *, goal_mhz):
+    """Run the extracted plan's build script: Yosys, then nextpnr seed by seed while fmax is
+    below ``goal_mhz``, keeping the first seed that reaches it (or else the best), then the
+    packer on the one kept.
+
+    Each nextpnr run has :data:`PNR_TIMEOUT_S`: its router can loop forever on some seeds
+    (nextpnr issues #179 and #1341, seen here on the iCE40 instrument); such a seed counts as
+    an attempt without fmax and the next one is tried. Returns ``(seed, attempts, error)``:
+    attempts as ``[{"seed", "fmax_mhz", "timed_out"}]``, error the ``CalledProcessError`` of a
+    tool that failed (no further seed is tried then; None if none did).
+    """
     pnr_var = "NEXTPNR_ECP5" if family == "ecp5" else "NEXTPNR_ICE40"
     pack_var = "ECPPACK" if family == "ecp5" else "ICEPACK"
     pnr_line, = _script_lines(out_dir, pnr_var)
-    pack_lines = _script_lines(out_dir, pack_var)
     first = f"--seed {seeds[0]}"
     if first not in pnr_line:
         raise ValueError(f"the build script's nextpnr line has no '{first}': {pnr_line}")
+    report_path = out_dir / NEXTPNR_REPORT
 
-    def run(lines):
+    def run(lines, timeout=None):
         for line in lines:
-            subprocess.run(["sh", "-c", line], cwd=out_dir, check=True,
-                           env={**os.environ, **env}, capture_output=True)
+            subprocess.run(["sh", "-c", f"exec {line}"], cwd=out_dir, check=True,
+                           env={**os.environ, **env}, capture_output=True, timeout=timeout)
 
-    fmax = _fmax_of(out_dir, clock_mhz)
-    attempts = [{"seed": seeds[0], "fmax_mhz": round(fmax["achieved"], 2)}]
-    best = attempts[0]
-    goal = fmax["constraint"] if goal_mhz is None else goal_mhz
-    for seed in seeds[1:]:
-        if best["fmax_mhz"] >= goal:
-            break
-        run([pnr_line.replace(first, f"--seed {seed}")])
-        fmax = _fmax_of(out_dir, clock_mhz)
-        attempts.append({"seed": seed, "fmax_mhz": round(fmax["achieved"], 2)})
-        if attempts[-1]["fmax_mhz"] > best["fmax_mhz"]:
-            best = attempts[-1]
-    if best is not attempts[-1]:
-        run([pnr_line.replace(first, f"--seed {best['seed']}")])   # the same result again
-    if best is not attempts[0]:
-        run(pack_lines)
-    return best["seed"], attempts
+    tried = seeds[0]
+
+    def place(seed):
+        """One nextpnr run; its fmax (None if it timed out)."""
+        nonlocal tried
+        tried = seed
+        report_path.unlink(missing_ok=True)
+        try:
+            run([pnr_line.replace(first, f"--seed {seed}")], timeout=PNR_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            return None
+        return _fmax_of(out_dir, clock_mhz)["achieved"]
+
+    try:
+        run(_script_lines(out_dir, "YOSYS"))
+        attempts, best = [], None
+        for seed in seeds:
+            fmax = place(seed)
+            attempts.append({"seed": seed, "fmax_mhz": None if fmax is None else round(fmax, 2),
+                             "timed_out": fmax is None})
+            if fmax is not None and (best is None or attempts[-1]["fmax_mhz"] > best["fmax_mhz"]):
+                best = attempts[-1]
+            if best is not None and best["fmax_mhz"] >= goal_mhz:
+                break
+        if best is None:
+            raise PlaceRouteTimeout(f"nextpnr ran past {PNR_TIMEOUT_S} s on every seed, {list(seeds)}")
+        if best is not attempts[-1] and place(best["seed"]) is None:   # the same result again
+            raise PlaceRouteTimeout(f"nextpnr seed {best['seed']} timed out on its second run")
+        run(_script_lines(out_dir, pack_var))
+    except subprocess.CalledProcessError as exc:
+        return tried, None, exc
+    return best["seed"], attempts, None
 
 
 def _yosys_cells(rpt_path):
@@ -542,21 +570,15 @@ def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
     _relative_sources(plan)
     constrained = _constrained_pins(plan)
     t1 = time.monotonic()
-    error = None
-    try:
-        plan.execute_local(str(out_dir), env={**os.environ, **env})
-    except subprocess.CalledProcessError as exc:
-        error = exc
+    plan.extract(str(out_dir))
+    family = "ecp5" if clock.family == "ecp5" else "ice40"
+    seed, attempts, error = _run_toolchain(out_dir, env, family, clock.mhz,
+                                           goal_mhz=FMAX_GOAL[variant] * clock.mhz)
     nextpnr_path = out_dir / NEXTPNR_REPORT
     if not nextpnr_path.exists():
         if error is not None:
             raise error
         raise FileNotFoundError(f"nextpnr wrote no report at {nextpnr_path}")
-    family = "ecp5" if clock.family == "ecp5" else "ice40"
-    seed, attempts = SEEDS[0], None
-    if error is None:
-        seed, attempts = _rerun_seeds(out_dir, env, family, clock.mhz,
-                                      goal_mhz=FMAX_GOAL[variant] * clock.mhz)
     t2 = time.monotonic()
     nextpnr = json.loads(nextpnr_path.read_text())
     clock_net, fmax = _pick_clock(nextpnr.get("fmax", {}), clock.mhz)

@@ -137,6 +137,22 @@ def test_every_signal_constrained(reports, board):
 
 # --- slow: the instrument variant (the whole board) ------------------------------------------
 
+def _check_seed_sweep(report, goal):
+    """The seeds of hdl.build.SEEDS are tried in order until one reaches ``goal`` (a run that
+    timed out has no fmax); the seed kept is that one, or else the best, and the report's
+    figures are its own."""
+    attempts = report["seed_attempts"]
+    placed = [a for a in attempts if not a["timed_out"]]
+    assert [a["seed"] for a in attempts] == list(SEEDS[:len(attempts)])
+    assert all(a["fmax_mhz"] is None for a in attempts if a["timed_out"])
+    assert all(a["timed_out"] or a["fmax_mhz"] < goal for a in attempts[:-1])
+    assert len(attempts) == len(SEEDS) or attempts[-1]["fmax_mhz"] >= goal
+    kept = next((a for a in placed if a["fmax_mhz"] >= goal),
+                max(placed, key=lambda a: a["fmax_mhz"]))
+    assert kept["seed"] == report["nextpnr_seed"]
+    assert kept["fmax_mhz"] == report["fmax_mhz"]
+
+
 @pytest.fixture(scope="module")
 def ecp5_instrument(tmp_path_factory):
     build_dir = tmp_path_factory.mktemp("ulx3s-25f-instrument")
@@ -156,15 +172,7 @@ def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
     assert report["toolchain_error"] is None and report["bitstream"] is not None
     # the seeds of hdl.build.SEEDS are tried in order until one reaches the goal; the seed kept
     # is that one, or else the best, and the figures are its own
-    attempts = report["seed_attempts"]
-    goal = FMAX_GOAL["instrument"] * report["clock_mhz"]
-    assert [a["seed"] for a in attempts] == list(SEEDS[:len(attempts)])
-    assert all(a["fmax_mhz"] < goal for a in attempts[:-1])
-    assert len(attempts) == len(SEEDS) or attempts[-1]["fmax_mhz"] >= goal
-    kept = next((a for a in attempts if a["fmax_mhz"] >= goal),
-                max(attempts, key=lambda a: a["fmax_mhz"]))
-    assert kept["seed"] == report["nextpnr_seed"]
-    assert kept["fmax_mhz"] == report["fmax_mhz"]
+    _check_seed_sweep(report, FMAX_GOAL["instrument"] * report["clock_mhz"])
     assert 0 < report["luts_used"] < report["luts_total"]
     assert 0 < report["ffs_used"] < report["ffs_total"]
     assert report["brams_used"] <= report["brams_total"]
