@@ -338,20 +338,28 @@ class PlatformMotion(wiring.Component):
         # other state). ``brake`` (remaining <= steps accelerated, i.e. brake_d <= 0) is kept in
         # a register of its own, worked out from ``brake_d`` before each update against a
         # constant, so that neither an adder nor a comparator feeds the state machine.
+        # ``go`` loads both with |move_steps| - neg, neg = (move_steps < 0) kept beside them
+        # (for a negative count ~move_steps is |move_steps| - 1: no negation adder); the
+        # decodes add it back: remaining + neg != 1, brake_d + neg <= 2 (ACCEL) or 1.
         brake = Signal(init=1)
         brake_d = Signal(signed(33))
-        abs_steps = Signal(32)
-        # brake_d <= 2 in ACCEL, brake_d <= 1 otherwise, as decodes (no carry chain):
-        # negative, or bits 2.. zero and (bits 1, 0) not both set / bit 1 clear
-        brake_le = Signal()
-        m.d.comb += brake_le.eq(brake_d[32] | ((brake_d[2:] == 0)
-                                               & (~brake_d[1] | (in_accel & ~brake_d[0]))))
-        m.d.comb += abs_steps.eq(Mux(self.move_steps < 0, -self.move_steps, self.move_steps))
+        neg = Signal()
+        load = Signal(32)
+        m.d.comb += load.eq(self.move_steps ^ self.move_steps[31].replicate(32))
+        # brake_d <= 2 - neg in ACCEL, 1 - neg otherwise, as decodes (no carry chain):
+        # negative, or bits 2.. zero and bits 1, 0 at most the threshold
+        b1, b0 = brake_d[1], brake_d[0]
+        brake_le, low_le = Signal(), Signal()
+        m.d.comb += [
+            low_le.eq(Mux(in_accel, Mux(neg, ~b1, ~(b1 & b0)), Mux(neg, ~b1 & ~b0, ~b1))),
+            brake_le.eq(brake_d[32] | ((brake_d[2:] == 0) & low_le)),
+        ]
         with m.If(start_move):
-            m.d.sync += [remaining.eq(abs_steps), brake_d.eq(abs_steps),
+            m.d.sync += [remaining.eq(load), brake_d.eq(load), neg.eq(self.move_steps[31]),
                          rem_nz.eq(self.move_steps != 0), brake.eq(self.move_steps == 0)]
         with m.Elif(fire_main):
-            m.d.sync += [remaining.eq(remaining - 1), rem_nz.eq(remaining != 1)]
+            m.d.sync += [remaining.eq(remaining - 1),
+                         rem_nz.eq(Mux(neg, remaining != 0, remaining != 1))]
             # brake_d - 2 in ACCEL, else brake_d - 1: one adder (-2, -1 differ in bit 0 only)
             m.d.sync += [brake_d.eq(brake_d + Cat(~in_accel, Const(-1, 32))),
                          brake.eq(brake_le)]
