@@ -50,8 +50,6 @@ class InstrumentParams:
     #: Register stages of the motion's configuration (hdl.motion ``config_stages``: 2 for fast
     #: clocks, 1 saves 128 flip-flops).
     motion_config_stages: int = 2
-    #: The link picks record bytes a cycle ahead (:class:`hdl.link.Link` ``pick_ahead``).
-    link_pick_ahead: bool = True
     #: BOARD_FLAGS value.
     board_flags: int = 0
     #: BUILD_HASH value (64 bits; see hdl.build).
@@ -101,7 +99,7 @@ class Instrument(wiring.Component):
         m.submodules.acc = acc = MovingAverageAccumulator(
             registered_operand=p.acc_registered_operand)
         m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)
-        m.submodules.link = link = Link(pick_ahead=p.link_pick_ahead)
+        m.submodules.link = link = Link()
         m.submodules.uart_rx = urx = UARTReceiver(divisor=p.uart_divisor)
         m.submodules.uart_tx = utx = UARTTransmitter(divisor=p.uart_divisor)
 

@@ -45,11 +45,8 @@ class Link(wiring.Component):
         Wrapping counters.
     """
 
-    def __init__(self, *, regs=REGISTERS, pick_ahead=True):
-        #: ``pick_ahead`` no longer changes the logic: every record and fault byte is picked
-        #: into a register before it is offered, for every clock (kept for hdl.instrument).
+    def __init__(self, *, regs=REGISTERS):
         self.regs = regs
-        self.pick_ahead = pick_ahead
         super().__init__({
             "rx": In(stream.Signature(8)), "tx": Out(stream.Signature(8)),
             "addr": Out(range(regs.size)), "r_en": Out(1), "r_data": In(32),

@@ -192,7 +192,7 @@ class AcquisitionTop(Elaboratable):
             core=replace(self.params, record_stage=self.params.record_stage and fast,
                          mark_lookahead=self.params.mark_lookahead and fast),
             acc_registered_operand=fast, motion_registered_ramp=fast,
-            motion_config_stages=2 if fast else 1, link_pick_ahead=fast))
+            motion_config_stages=2 if fast else 1))
         for name in PIN_NAMES + INPUT_NAMES:
             m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
         for name in OUTPUT_NAMES:
