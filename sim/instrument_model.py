@@ -288,7 +288,7 @@ class InstrumentModel:
         m.x["position"] = self._plat_count
         m.steps_issued = max(0, issued) & 0xFFFF_FFFF
         m.step_out = m.step_cnt = 0
-        m.remaining, m.n_acc = 0, 0
+        m.remaining, m.brake_d = 0, 0
         m.main_q = m.app_step_q = m.app_turn_q = m.pulse_started = 0
         m._unsettled = 2
 
