@@ -12,7 +12,7 @@ was first sampled by the synchronizer, so the two inputs' different filter delay
 RLG reference edges are "before" the mark when they reached the latch in an earlier cycle.
 """
 
-from amaranth import Module, Signal, Mux, signed
+from amaranth import Module, Signal, Cat, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -221,18 +221,28 @@ class RevolutionLatch(wiring.Component):
             m.d.sync += self.plat_homed.eq(1)
 
         # --- things accumulated between records ---
-        # The canonical count of a crossing is bias.count + mark_down; both candidate deltas
-        # are computed in parallel (prev_canon_m1 = prev_canon - 1) and one is picked.
-        prev_canon = Signal(signed(COUNT_WIDTH))
-        prev_canon_m1 = Signal(signed(COUNT_WIDTH))
+        # The canonical count of a crossing is bias.count + mark_down; the record's bias_delta is
+        # that of this crossing less that of the previous one.
         have_prev = Signal()
-        delta_up = Signal(signed(COUNT_WIDTH))
-        delta_down = Signal(signed(COUNT_WIDTH))
-        m.d.comb += [
-            delta_up.eq(bias.count - prev_canon),
-            delta_down.eq(bias.count - prev_canon_m1),
-        ]
-
+        delta = Signal(signed(COUNT_WIDTH))
+        if self.lookahead:
+            # both candidate deltas computed in parallel (prev_canon_m1 = prev_canon - 1), one
+            # picked: no carry chain after mark_down
+            prev_canon = Signal(signed(COUNT_WIDTH))
+            prev_canon_m1 = Signal(signed(COUNT_WIDTH))
+            m.d.comb += delta.eq(Mux(mark_down, bias.count - prev_canon_m1, bias.count - prev_canon))
+            with m.If(mark):
+                m.d.sync += [prev_canon.eq(Mux(mark_down, bias.count + 1, bias.count)),
+                             prev_canon_m1.eq(Mux(mark_down, bias.count, bias.count - 1))]
+        else:
+            # fewer cells: the previous canonical count kept negated, so that each is one adder
+            # with mark_down (or its complement) as the carry in:
+            # -(count + md) = ~count + (1 - md), and delta = count + md + that (written as
+            # (2a + c + 2b + c) / 2: as a + b + c Yosys would chain a second adder)
+            neg_prev = Signal(COUNT_WIDTH)
+            m.d.comb += delta.eq((Cat(mark_down, bias.count) + Cat(mark_down, neg_prev))[1:])
+            with m.If(mark):
+                m.d.sync += neg_prev.eq(~bias.count + ~mark_down)
         pend_rlg_err = Signal()
         pend_bias_err = Signal()
         pend_plat_err = Signal()
@@ -249,7 +259,7 @@ class RevolutionLatch(wiring.Component):
             rec.t_ref1.eq(t_ref1),
             rec.rlg_mark.eq(rlg.count),
             rec.rlg_ref.eq(rlg_ref),
-            rec.bias_delta.eq(Mux(have_prev, Mux(mark_down, delta_down, delta_up), 0)),
+            rec.bias_delta.eq(Mux(have_prev, delta, 0)),
             rec.plat_pos.eq(plat.count),
             rec.flags.dir.eq(mark_up),
             rec.flags.first.eq(~have_prev),
@@ -282,8 +292,6 @@ class RevolutionLatch(wiring.Component):
         with m.If(mark):
             m.d.sync += [
                 self.seq.eq(self.seq + 1),
-                prev_canon.eq(Mux(mark_down, bias.count + 1, bias.count)),
-                prev_canon_m1.eq(Mux(mark_down, bias.count, bias.count - 1)),
                 have_prev.eq(1),
                 ref_since_mark.eq(rlg.ref),
             ]
