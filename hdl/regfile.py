@@ -146,15 +146,23 @@ class RegisterFile(wiring.Component):
         r_int = Signal(32)
         m.d.sync += r_int.eq(Mux(sh_hit, shadow.word_select(sh_k, 32), Array(groups)[high]))
         if ext:
-            ext_hit, ext_k2, ext_first2 = Signal(), Signal.like(ext_k), Signal()
+            ext_words = max(reg.words for reg in ext)
+            ext_hit, ext_first2 = Signal(ext_words), Signal()      # ext_hit: one-hot word read
             m.d.comb += [self.ext_r_en.eq(ext_req), self.ext_r_sel.eq(ext_sel)]
-            m.d.sync += [ext_hit.eq(ext_req), ext_k2.eq(ext_k), ext_first2.eq(ext_req & ext_first)]
+            m.d.sync += [ext_hit.eq(Mux(ext_req, 1 << ext_k, 0)),
+                         ext_first2.eq(ext_req & ext_first)]
             # stage 3: the external register's word; its other words into the shadow (unless
             # the first word of an internal wide register is read now: the later read wins)
             with m.If(ext_first2 & ~(r_en & Cat(raddr == reg.address
                                                      for reg in wide if reg not in ext).any())):
                 m.d.sync += shadow.eq(self.ext_r_data[32:32 * (1 + shadow_words)])
-            m.d.sync += self.r_data.eq(Mux(ext_hit, self.ext_r_data.word_select(ext_k2, 32), r_int))
+            # (r_int is 0 when an external word is read: its group holds 0 for it, no shadow hit)
+            r_ext = [self.ext_r_data.word_select(k, 32) & ext_hit[k].replicate(32)
+                     for k in range(ext_words)]
+            r_data = r_int
+            for word in r_ext:
+                r_data = r_data | word
+            m.d.sync += self.r_data.eq(r_data)
         else:
             m.d.sync += self.r_data.eq(r_int)
 
