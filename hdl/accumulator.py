@@ -44,7 +44,7 @@ How depends on ``registered_operand``:
   read port and has priority over the sequencer: a read in a step's read cycle delays the
   sequencer by a cycle, and so does a read of the word about to be written in its write cycle
   (the write waits, so a read never sees a half-written word); a read in the add cycle costs
-  nothing.
+  nothing. A sum still cleared by ``start`` is read from a word that is never written (0).
 * ``True`` (the ECP5's, for 100 MHz and more; LUT RAM with asynchronous reads): the host has a
   read port of its own (Yosys gives it its own copy of the LUT RAM) and its own 96-bit read
   register, so reads never delay the sequencer and :data:`LATENCY` is exact. A read of a word in
@@ -75,6 +75,9 @@ K_WIDTH = 48
 #: The sums in ``r_sel`` order (that of the ACC_* registers); width of each as read, bits.
 SUM_NAMES = ("sum_a", "sum_d", "start_a", "end_a", "start_d", "end_d")
 SUM_WIDTH = 96
+#: The memory's word never written (always 0): read instead of a sum still cleared by ``start``
+#: (``registered_operand=False``).
+_ZERO_ADDR = 7
 #: Steps of the sequencer, in order (see the module doc).
 _STEPS = ("prev", "d", "start_d", "end_d", "c_rlg", "c_k", "start_a", "end_a")
 #: Cycles from a record's ``sample_valid`` strobe (cycle t) to the cycle (t + LATENCY) from which
@@ -204,6 +207,7 @@ class MovingAverageAccumulator(wiring.Component):
         bit = {name: i for i, name in enumerate(ACC_FLAG_NAMES)}
         addr_of = {name: i for i, name in enumerate(SUM_NAMES)}
         prev_addr = len(SUM_NAMES)
+        assert _ZERO_ADDR not in (*addr_of.values(), prev_addr)
         step_addr = {"prev": prev_addr, "d": addr_of["sum_d"], "start_d": addr_of["start_d"],
                      "end_d": addr_of["end_d"], "c_rlg": addr_of["sum_a"], "c_k": addr_of["sum_a"],
                      "start_a": addr_of["start_a"], "end_a": addr_of["end_a"]}
@@ -294,12 +298,13 @@ class MovingAverageAccumulator(wiring.Component):
             with m.If(self.r_en):
                 m.d.sync += host_data.eq(Mux(zeroed.bit_select(self.r_sel, 1), 0, host_rd.data))
         else:
+            # One synchronous read port (block RAM), shared with the host. A word still cleared
+            # by ``start`` is read from word ZERO_ADDR instead, never written, so 0 (no mask on
+            # the memory's 96 data bits, only on its address).
             rd = mem.read_port()
-            rd_zero_r = Signal()
-            m.d.comb += [rd.en.eq(rd_en), x.eq(Mux(rd_zero_r, 0, rd.data))]
-            with m.If(rd_en):
-                m.d.sync += rd_zero_r.eq(rd_zero)
-            m.d.comb += self.r_data.eq(x)
+            rd_word = Signal(range(8))           # the word to read, unless it reads as 0
+            m.d.comb += [rd.en.eq(rd_en), rd.addr.eq(Mux(rd_zero, _ZERO_ADDR, rd_word)),
+                         x.eq(rd.data), self.r_data.eq(x)]
 
         # --- sequencer ---
         adding = Signal()                        # the step's add cycle
@@ -400,10 +405,10 @@ class MovingAverageAccumulator(wiring.Component):
             host = self.r_en
             blocked = host & (self.r_sel == addr)    # the host reads the word about to be written
             with m.If(host):
-                m.d.comb += [rd.addr.eq(self.r_sel), rd_en.eq(1),
+                m.d.comb += [rd_word.eq(self.r_sel), rd_en.eq(1),
                              rd_zero.eq(zeroed.bit_select(self.r_sel, 1))]
             with m.Elif(~writing & ~adding & needed):
-                m.d.comb += [rd.addr.eq(addr), rd_en.eq(1),
+                m.d.comb += [rd_word.eq(addr), rd_en.eq(1),
                              rd_zero.eq(Mux(addr == prev_addr, 0, zeroed.bit_select(addr, 1)))]
 
         def to_next_step():
