@@ -137,16 +137,17 @@ def test_every_signal_constrained(reports, board):
 
 # --- slow: the instrument variant (the whole board) ------------------------------------------
 
-def _check_seed_sweep(report, goal):
-    """The seeds of hdl.build.SEEDS are tried in order until one reaches ``goal`` (a run that
+def _check_seed_sweep(report, family, goal):
+    """The seeds of hdl.build.SEEDS[family] are tried in order until one reaches ``goal`` (a run that
     timed out has no fmax); the seed kept is that one, or else the best, and the report's
     figures are its own."""
     attempts = report["seed_attempts"]
+    seeds = SEEDS[family]
     placed = [a for a in attempts if not a["timed_out"]]
-    assert [a["seed"] for a in attempts] == list(SEEDS[:len(attempts)])
+    assert [a["seed"] for a in attempts] == list(seeds[:len(attempts)])
     assert all(a["fmax_mhz"] is None for a in attempts if a["timed_out"])
     assert all(a["timed_out"] or a["fmax_mhz"] < goal for a in attempts[:-1])
-    assert len(attempts) == len(SEEDS) or attempts[-1]["fmax_mhz"] >= goal
+    assert len(attempts) == len(seeds) or attempts[-1]["fmax_mhz"] >= goal
     kept = next((a for a in placed if a["fmax_mhz"] >= goal),
                 max(placed, key=lambda a: a["fmax_mhz"]))
     assert kept["seed"] == report["nextpnr_seed"]
@@ -170,9 +171,7 @@ def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
     assert report["timing_met"], f"fmax {report['fmax_mhz']} MHz at 100 MHz"
     assert report["fmax_mhz"] >= report["clock_mhz"]
     assert report["toolchain_error"] is None and report["bitstream"] is not None
-    # the seeds of hdl.build.SEEDS are tried in order until one reaches the goal; the seed kept
-    # is that one, or else the best, and the figures are its own
-    _check_seed_sweep(report, FMAX_GOAL["instrument"] * report["clock_mhz"])
+    _check_seed_sweep(report, "ecp5", FMAX_GOAL["instrument"]["ecp5"] * report["clock_mhz"])
     assert 0 < report["luts_used"] < report["luts_total"]
     assert 0 < report["ffs_used"] < report["ffs_total"]
     assert report["brams_used"] <= report["brams_total"]
@@ -183,3 +182,4 @@ def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
     for source in ("hdl/latch.py", "hdl/accumulator.py", "hdl/motion.py", "hdl/regfile.py",
                    "hdl/link.py", "hdl/sequencer.py"):
         assert ffs.get(source, 0) > 0, (source, ffs)
+
