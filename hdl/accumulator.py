@@ -216,11 +216,12 @@ class MovingAverageAccumulator(wiring.Component):
         # --- dwell configuration, sampled at start ---
         n_r = Signal(N_WIDTH)
         m_r = Signal(N_WIDTH)
-        l_r = Signal(N_WIDTH)                              # L = N - M + 1
+        lm1_r = Signal(N_WIDTH)                            # L - 1 = N - M
         k_r = Signal(signed(K_WIDTH))
         cpr_r = Signal(PHASE_WIDTH)
-        ncpr_r = Signal(signed(PHASE_WIDTH + 1))
-        params_ok = (self.m != 0) & (self.m <= self.n)     # 1 <= M <= N, so N >= 1 too
+        n_minus_m = Signal(N_WIDTH + 1)                    # N - M, its top bit: M > N
+        m.d.comb += n_minus_m.eq(self.n - self.m)
+        params_ok = (self.m != 0) & ~n_minus_m[-1]         # 1 <= M <= N, so N >= 1 too
 
         # --- entry: which mark this is, into the entry buffer ---
         active = Signal()           # samples still wanted
@@ -230,6 +231,12 @@ class MovingAverageAccumulator(wiring.Component):
         accept = self.sample_valid & active
         k_idx = Signal(N_WIDTH)
         m.d.comb += k_idx.eq(taken + 1)
+        # k < M and k >= L by equalities on the way (k counts up by one from 1): start_open is
+        # k - 1 < M, end_seen k - 1 >= L
+        start_open = Signal()
+        end_seen = Signal()
+        in_start_now = start_open & (k_idx != m_r)
+        in_end_now = end_seen | (taken == lm1_r)
 
         e_full = Signal()                       # a record waits
         e_first = Signal()                      # it is mark 0 (no sample, only the previous mark)
@@ -242,7 +249,16 @@ class MovingAverageAccumulator(wiring.Component):
         rec_flags = Cat(*(getattr(rec.flags, name) for name in RECORD_FLAG_NAMES))
         moving_mask = 1 << bit["plat_moving"]
         bd = rec.bias_delta
-        bd_ok = (bd == 0) | (bd == cpr_r) | (bd == ncpr_r)
+        if fast:
+            ncpr_r = Signal(signed(PHASE_WIDTH + 1))
+            bd_neg = bd == ncpr_r
+        else:
+            # bd = -cpr (cpr >= 1): its low PHASE_WIDTH bits plus cpr are exactly
+            # 2**PHASE_WIDTH, its bits above all ones (no negation of cpr, no register of -cpr)
+            bd_neg_sum = Signal(PHASE_WIDTH + 1)
+            m.d.comb += bd_neg_sum.eq(bd.as_unsigned()[:PHASE_WIDTH] + cpr_r)
+            bd_neg = (bd_neg_sum == 1 << PHASE_WIDTH) & bd.as_unsigned()[PHASE_WIDTH:].all()
+        bd_ok = (bd == 0) | (bd == cpr_r) | bd_neg
         e_release = Signal()                    # the sequencer takes the waiting record
         overrun = Signal()                      # a record is dropped: both places taken
         m.d.comb += overrun.eq(accept & e_full & ~e_release)
@@ -254,12 +270,13 @@ class MovingAverageAccumulator(wiring.Component):
                     e_t.eq(rec.t_mark), e_rlg.eq(rec.rlg_mark),
                     e_pos.eq(~bd[-1] & (bd != 0)), e_neg.eq(bd[-1]),
                     e_fl.eq(Cat(rec_flags | Mux(prev_moving, moving_mask, 0), ~bd_ok)),
-                    e_ctl.eq(Cat(k_idx < m_r, k_idx >= l_r, k_idx == n_r)),
+                    e_ctl.eq(Cat(in_start_now, in_end_now, k_idx == n_r)),
                 ]
                 with m.If(~have_prev):
                     m.d.sync += have_prev.eq(1)
                 with m.Else():
-                    m.d.sync += taken.eq(k_idx)
+                    m.d.sync += [taken.eq(k_idx), start_open.eq(in_start_now),
+                                 end_seen.eq(in_end_now)]
                     with m.If(k_idx == n_r):
                         m.d.sync += active.eq(0)
         with m.Elif(e_release):
@@ -486,12 +503,15 @@ class MovingAverageAccumulator(wiring.Component):
         # --- start: last, so that it overrides everything above ---
         with m.If(self.start):
             m.d.sync += [
-                n_r.eq(self.n), m_r.eq(self.m), l_r.eq(self.n - self.m + 1),
-                k_r.eq(self.k_fixed), cpr_r.eq(self.bias_cpr), ncpr_r.eq(-self.bias_cpr),
+                n_r.eq(self.n), m_r.eq(self.m), lm1_r.eq(n_minus_m[:N_WIDTH]),
+                start_open.eq(1), end_seen.eq(0),
+                k_r.eq(self.k_fixed), cpr_r.eq(self.bias_cpr),
                 active.eq(params_ok), have_prev.eq(0), taken.eq(0), e_full.eq(0),
                 adding.eq(0), writing.eq(0), zeroed.eq(-1),
                 self.busy.eq(params_ok), self.done.eq(~params_ok), self.count.eq(0),
                 self.flags.eq(Mux(params_ok, 0, 1 << bit["params"])),
             ]
+            if fast:
+                m.d.sync += ncpr_r.eq(-self.bias_cpr)
             to_prev_step()
         return m

@@ -370,6 +370,16 @@ async def flags_reported(dut):
         act = (await tb.read())
         assert act["flags"] == bad * bit["bias_delta"], (bd, act["flags"])
         check(expected(dwell), act, f"bias_delta {bd}")
+    # the extremes of bias_cpr (0 and 2**24 - 1) and bias_delta at -2**24
+    for cpr, bd, bad in [(0, 0, 0), (0, -2**24, 1), (0, 2**24, 1), (0, -1, 1),
+                         (2**24 - 1, -(2**24 - 1), 0), (2**24 - 1, 2**24 - 1, 0),
+                         (2**24 - 1, -2**24, 1), (1, -1, 0), (1, -2**24 - 1, 1)]:
+        dwell = clean_dwell(rng, n, m, cpr=cpr)
+        dwell["records"][rng.randint(1, n)]["bias_delta"] = bd
+        await tb.play(dwell)
+        act = (await tb.read())
+        assert act["flags"] == bad * bit["bias_delta"], (cpr, bd, act["flags"])
+        check(expected(dwell), act, f"bias_cpr {cpr}, bias_delta {bd}")
     for bn, bm in [(0, 0), (0, 1), (5, 0), (5, 6), (1, 2), (N_MAX - 1, N_MAX), (0, N_MAX)]:
         dwell = random_dwell(rng, n=3, m=1)
         await tb.start_dwell(bn, bm, 12345, 40)
