@@ -333,7 +333,12 @@ class MovingAverageAccumulator(wiring.Component):
         res_q = Signal(W)                        # the adder's result, from the add cycle (fast
                                                  # path: only the prev step's ~t, ~rlg)
         res_r = Signal(W)                        # last result kept: [d | diff], then D, then C
-        diff_r = Signal(COUNT_WIDTH)             # wrapped RLG difference
+        if fast:
+            diff_r = Signal(COUNT_WIDTH)         # wrapped RLG difference
+        else:
+            # the c steps' operand, sign-extended: diff * 2**16 (from the prev step), then the
+            # k term, ~k (s = +1, with a carry-in) or k (from the c_rlg step's write)
+            aux = Signal(signed(K_WIDTH + 1))
         if fast:
             w_mark = Signal()                    # the write cycle writes res_q, not res
         in_start, in_end, last = c_ctl[0], c_ctl[1], c_ctl[2]
@@ -367,11 +372,17 @@ class MovingAverageAccumulator(wiring.Component):
                 m.d.comb += [y.eq(Cat(e_t, e_rlg)), cin.eq(1), split.eq(1)]
             with m.Case(S["d"]):
                 m.d.comb += y.eq(res_r[:TIMEBASE_WIDTH])
-            with m.Case(S["c_rlg"]):
-                m.d.comb += y.eq(Cat(Const(0, FRAC_BITS), diff_r.as_signed()).as_signed())
-            with m.Case(S["c_k"]):
-                # - s * k: s = +1 adds ~k + 1, s = -1 adds k
-                m.d.comb += [y.eq(Mux(c_pos, ~k_ext, k_ext)), cin.eq(c_pos)]
+            if fast:
+                with m.Case(S["c_rlg"]):
+                    m.d.comb += y.eq(Cat(Const(0, FRAC_BITS), diff_r.as_signed()).as_signed())
+                with m.Case(S["c_k"]):
+                    # - s * k: s = +1 adds ~k + 1, s = -1 adds k
+                    m.d.comb += [y.eq(Mux(c_pos, ~k_ext, k_ext)), cin.eq(c_pos)]
+            else:
+                with m.Case(S["c_rlg"]):
+                    m.d.comb += y.eq(aux)
+                with m.Case(S["c_k"]):
+                    m.d.comb += [y.eq(aux), cin.eq(c_pos)]
             with m.Default():
                 m.d.comb += y.eq(res_r)
         if self.registered_operand:
@@ -457,7 +468,8 @@ class MovingAverageAccumulator(wiring.Component):
                 m.d.sync += [c_first.eq(e_first), c_pos.eq(e_pos), c_neg.eq(e_neg),
                              c_fl.eq(e_fl), c_ctl.eq(e_ctl)]
                 if not fast:
-                    m.d.sync += [res_r.eq(res), diff_r.eq(res[TIMEBASE_WIDTH:])]
+                    m.d.sync += [res_r.eq(res),
+                                 aux.eq(Cat(Const(0, FRAC_BITS), res[TIMEBASE_WIDTH:], res[-1]))]
                 m.d.sync += res_q.eq(~Cat(e_t, e_rlg))
         with m.Elif(~writing):
             with m.If(~needed):
@@ -486,6 +498,10 @@ class MovingAverageAccumulator(wiring.Component):
                 m.d.sync += zeroed.bit_select(addr, 1).eq(0)
                 with m.If((step == S["d"]) | (step == S["c_rlg"]) | (step == S["c_k"])):
                     m.d.sync += res_r.eq(res if fast else res_q)
+                if not fast:
+                    with m.If(step == S["c_rlg"]):
+                        # - s * k: s = +1 adds ~k + 1, s = -1 adds k
+                        m.d.sync += aux.eq(Mux(c_pos, ~k_r.as_signed(), k_r.as_signed()))
                 m.d.comb += finish.eq(last_step)
         # the sample's flags (record flags and bias_delta) by ``finish``, overrun by its own
         # strobe: each with an enable of its own
