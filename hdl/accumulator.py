@@ -44,7 +44,10 @@ How depends on ``registered_operand``:
   read port and has priority over the sequencer: a read in a step's read cycle delays the
   sequencer by a cycle, and so does a read of the word about to be written in its write cycle
   (the write waits, so a read never sees a half-written word); a read in the add cycle costs
-  nothing. A sum still cleared by ``start`` is read from a word that is never written (0).
+  nothing. A sum still cleared by ``start`` is read from a word that is never written (0). The
+  c steps' operand is one register, ``diff * 2**16`` from the prev step, then the k term (``~k``
+  or ``k``, set in the c_rlg step's write), in place of a register of the difference and a k
+  multiplexer on the adder's operand. Same sums, flags and cycles as with ``True`` without reads.
 * ``True`` (the ECP5's, for 100 MHz and more; LUT RAM with asynchronous reads): the host has a
   read port of its own (Yosys gives it its own copy of the LUT RAM) and its own 96-bit read
   register, so reads never delay the sequencer and :data:`LATENCY` is exact. A read of a word in
