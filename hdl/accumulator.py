@@ -28,9 +28,10 @@ The six sums are kept 96 bits wide (sign-extended), as the ACC_* registers show 
 Implementation: the sums live in one 96-bit-wide memory (block RAM) of 8 words, one word per
 sum (:data:`SUM_NAMES` order) and one for the previous mark (``~t_mark``, ``~rlg_mark``). A
 sequencer works one sample at a time over a single 96-bit adder, in steps of three cycles each
-(read the word; add, into a result register; write the result, so the adder has a whole cycle
-from flip-flops to flip-flops and nothing follows it; with ``registered_operand`` the add cycle
-registers the carry-select lanes' sums and the write cycle selects them): the previous mark
+(read the word, and pick the adder's operand into a register; add, into a result register;
+write the result, so the adder has a whole cycle from flip-flops to flip-flops and nothing
+follows it; with ``registered_operand`` the add cycle registers the carry-select lanes' sums and
+the write cycle selects them): the previous mark
 (``d`` and the RLG difference), ``D``, ``start_d``, ``end_d``, then
 ``C`` (two steps: the RLG term, the table's ``k`` term), ``start_a`` and ``end_a``; steps a
 sample does not need are skipped. Samples arrive about every 2 s, so the unit needs no more than
@@ -178,8 +179,7 @@ class MovingAverageAccumulator(wiring.Component):
     """
 
     def __init__(self, *, registered_operand=True):
-        #: For fast clocks (the ECP5): register the adder's operand (chosen in the read cycle,
-        #: used in the add cycle; 98 more flip-flops), add in three 32-bit lanes with carry
+        #: For fast clocks (the ECP5): add in three 32-bit lanes with carry
         #: select over two cycles (the add cycle registers lane 0 with its carry out and lanes 1
         #: and 2 without and with a carry-in, 166 flip-flops; the write cycle picks each lane by
         #: the carry below it, a few LUT levels before the memory's write data, ``res_r`` and
@@ -388,12 +388,14 @@ class MovingAverageAccumulator(wiring.Component):
                     m.d.comb += [y.eq(aux), cin.eq(c_pos)]
             with m.Default():
                 m.d.comb += y.eq(res_r)
-        if self.registered_operand:
-            # y, cin and split depend on the step and on registers that hold from a step's read
-            # cycle to its write cycle: last cycle's values are this cycle's (the add cycle's)
-            y_r, cin_r, split_r = Signal(W), Signal(), Signal()
-            m.d.sync += [y_r.eq(y), cin_r.eq(cin), split_r.eq(split)]
-            y, cin, split = y_r, cin_r, split_r
+        # The operand is registered in both forms: y, cin and split depend on the step and on
+        # registers that hold from a step's read cycle to its write cycle, so last cycle's
+        # values are this cycle's (the add cycle's). The adder then starts from flip-flops (on
+        # the iCE40 its 96-bit carry chain alone takes about half of a 48 MHz cycle; there the
+        # register sits in the multiplexer's logic cells, at almost no cost).
+        y_r, cin_r, split_r = Signal(W), Signal(), Signal()
+        m.d.sync += [y_r.eq(y), cin_r.eq(cin), split_r.eq(split)]
+        y, cin, split = y_r, cin_r, split_r
         res = Signal(W)
         if self.registered_operand:
             # Carry select over two cycles. The add cycle: each lane's sums go straight into
