@@ -252,6 +252,14 @@ class MovingAverageAccumulator(wiring.Component):
         rec_flags = Cat(*(getattr(rec.flags, name) for name in RECORD_FLAG_NAMES))
         moving_mask = 1 << bit["plat_moving"]
         bd = rec.bias_delta
+        if not fast:
+            # The iCE40 form takes the record in its crossing's cycle, straight from the
+            # latch's adders (hdl.core ``sample_record``): bias_delta goes into the entry
+            # buffer as it is, and its tests below are made from there (they are read only
+            # from the prev step's add cycle on, two cycles after the record at the earliest).
+            e_bd = Signal(signed(COUNT_WIDTH))
+            e_fl_rec = Signal(len(RECORD_FLAG_NAMES))   # the record flags part of e_fl
+            bd = e_bd
         if fast:
             ncpr_r = Signal(signed(PHASE_WIDTH + 1))
             bd_neg = bd == ncpr_r
@@ -271,10 +279,16 @@ class MovingAverageAccumulator(wiring.Component):
                 m.d.sync += [
                     e_full.eq(1), e_first.eq(~have_prev),
                     e_t.eq(rec.t_mark), e_rlg.eq(rec.rlg_mark),
-                    e_pos.eq(~bd[-1] & (bd != 0)), e_neg.eq(bd[-1]),
-                    e_fl.eq(Cat(rec_flags | Mux(prev_moving, moving_mask, 0), ~bd_ok)),
                     e_ctl.eq(Cat(in_start_now, in_end_now, k_idx == n_r)),
                 ]
+                if fast:
+                    m.d.sync += [
+                        e_pos.eq(~bd[-1] & (bd != 0)), e_neg.eq(bd[-1]),
+                        e_fl.eq(Cat(rec_flags | Mux(prev_moving, moving_mask, 0), ~bd_ok)),
+                    ]
+                else:
+                    m.d.sync += [e_bd.eq(rec.bias_delta),
+                                 e_fl_rec.eq(rec_flags | Mux(prev_moving, moving_mask, 0))]
                 with m.If(~have_prev):
                     m.d.sync += have_prev.eq(1)
                 with m.Else():
@@ -284,6 +298,9 @@ class MovingAverageAccumulator(wiring.Component):
                         m.d.sync += active.eq(0)
         with m.Elif(e_release):
             m.d.sync += e_full.eq(0)
+        if not fast:
+            m.d.comb += [e_pos.eq(~bd[-1] & (bd != 0)), e_neg.eq(bd[-1]),
+                         e_fl.eq(Cat(e_fl_rec, ~bd_ok))]
 
         # --- the sums' memory and its read ports ---
         m.submodules.storage = mem = memory.Memory(shape=W, depth=8, init=[])
