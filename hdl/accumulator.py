@@ -443,12 +443,20 @@ class MovingAverageAccumulator(wiring.Component):
                 carry = picked[-1]
             m.d.comb += res.eq(Cat(*outs))
         else:
+            # The low lane's carry selects the high lane's sum, worked out both without and with
+            # a carry-in (the longest carry chain is the low lane's 64 bits, not all 96: the
+            # block RAM's output and 96 bits of carry would not fit in a 48 MHz cycle: 44 MHz
+            # routed; 58 MHz so, for about 190 more cells). The high sum with a carry-in is one
+            # adder, (2a + 1) + (2b + 1) = 2 (a + b + 1).
+            def add(p, q, c):
+                return (Cat(c, p) + Cat(c, q))[1:]
             lo = Signal(TIMEBASE_WIDTH + 1)
-            hi = Signal(COUNT_WIDTH)
+            hi0, hi1 = Signal(COUNT_WIDTH), Signal(COUNT_WIDTH)
             m.d.comb += [
                 lo.eq(x[:TIMEBASE_WIDTH] + y[:TIMEBASE_WIDTH] + cin),
-                hi.eq(x[TIMEBASE_WIDTH:] + y[TIMEBASE_WIDTH:] + Mux(split, cin, lo[-1])),
-                res.eq(Cat(lo[:TIMEBASE_WIDTH], hi)),
+                hi0.eq(x[TIMEBASE_WIDTH:] + y[TIMEBASE_WIDTH:]),
+                hi1.eq(add(x[TIMEBASE_WIDTH:], y[TIMEBASE_WIDTH:], 1)),
+                res.eq(Cat(lo[:TIMEBASE_WIDTH], Mux(Mux(split, cin, lo[-1]), hi1, hi0))),
             ]
 
         if not fast:

@@ -68,9 +68,9 @@ NEXTPNR_OPTS = ["--timing-allow-fail", "--seed", "1", "--report", NEXTPNR_REPORT
 #: fixed, so a build is still a function of its plan; the report says which seed won and what
 #: each one tried reached.
 SEEDS = {"ecp5": (1, 2, 3, 4, 5, 6, 7, 8), "ice40": (1, 2, 3, 4)}
-#: Wall-clock limit of one nextpnr run, s (a whole ECP5 instrument placement takes about 4 min
+#: Wall-clock limit of one nextpnr run, s (a whole instrument placement takes 2-5 min
 #: on a 2-core machine); see :func:`_run_toolchain`.
-PNR_TIMEOUT_S = 900
+PNR_TIMEOUT_S = 600
 #: The fmax the seed sweep aims for, as a multiple of the system clock, by variant and family: a
 #: 20 % margin (the bring-up core's test asks for 120 MHz on the ECP5, and so does issue 3 of the
 #: whole instrument), but for the whole instrument on the iCE40, which is to meet its clock (it
