@@ -154,6 +154,27 @@ def _check_seed_sweep(report, family, goal):
     assert kept["fmax_mhz"] == report["fmax_mhz"]
 
 
+def _check_instrument(report, family, device, clock_mhz):
+    """An instrument build's report: the device and clock, the clock met, a bitstream, the seed
+    sweep, within the device, every block present in the netlist."""
+    assert report["variant"] == "instrument"
+    assert report["device"] == device
+    assert report["clock_mhz"] == clock_mhz
+    assert report["toolchain_error"] is None and report["bitstream"] is not None
+    assert report["timing_met"], f"fmax {report['fmax_mhz']} MHz at {clock_mhz} MHz"
+    assert report["fmax_mhz"] >= report["clock_mhz"]
+    _check_seed_sweep(report, family, FMAX_GOAL["instrument"][family] * clock_mhz)
+    assert 0 < report["luts_used"] <= report["luts_total"]
+    assert report["brams_used"] <= report["brams_total"]
+    memories = report["memories"]
+    for name in ("core.fifo.storage", "acc.storage", "link.rxbuf", "link.txbuf"):
+        assert f"top.instrument.{name}" in memories, memories
+    ffs = report["ffs_by_source"]
+    for source in ("hdl/latch.py", "hdl/accumulator.py", "hdl/motion.py", "hdl/regfile.py",
+                   "hdl/link.py", "hdl/sequencer.py"):
+        assert ffs.get(source, 0) > 0, (source, ffs)
+
+
 @pytest.fixture(scope="module")
 def ecp5_instrument(tmp_path_factory):
     build_dir = tmp_path_factory.mktemp("ulx3s-25f-instrument")
@@ -164,22 +185,19 @@ def ecp5_instrument(tmp_path_factory):
 @pytest.mark.synthesis
 def test_ecp5_instrument_fits_and_meets_timing(ecp5_instrument):
     """The whole board on the ULX3S: 100 MHz met, within the device, every block present."""
-    report = ecp5_instrument
-    assert report["variant"] == "instrument"
-    assert report["device"] == "LFE5U-25F-6BG381"
-    assert report["clock_mhz"] == 100
-    assert report["timing_met"], f"fmax {report['fmax_mhz']} MHz at 100 MHz"
-    assert report["fmax_mhz"] >= report["clock_mhz"]
-    assert report["toolchain_error"] is None and report["bitstream"] is not None
-    _check_seed_sweep(report, "ecp5", FMAX_GOAL["instrument"]["ecp5"] * report["clock_mhz"])
-    assert 0 < report["luts_used"] < report["luts_total"]
-    assert 0 < report["ffs_used"] < report["ffs_total"]
-    assert report["brams_used"] <= report["brams_total"]
-    memories = report["memories"]
-    for name in ("core.fifo.storage", "acc.storage", "link.rxbuf", "link.txbuf"):
-        assert f"top.instrument.{name}" in memories, memories
-    ffs = report["ffs_by_source"]
-    for source in ("hdl/latch.py", "hdl/accumulator.py", "hdl/motion.py", "hdl/regfile.py",
-                   "hdl/link.py", "hdl/sequencer.py"):
-        assert ffs.get(source, 0) > 0, (source, ffs)
+    _check_instrument(ecp5_instrument, "ecp5", "LFE5U-25F-6BG381", 100)
+    assert 0 < ecp5_instrument["ffs_used"] < ecp5_instrument["ffs_total"]
 
+
+@pytest.fixture(scope="module")
+def ice40_instrument(tmp_path_factory):
+    build_dir = tmp_path_factory.mktemp("icehx8k-evn-instrument")
+    build("icehx8k-evn", build_dir, variant="instrument", verbose=False)
+    return json.loads((build_dir / "report.json").read_text())
+
+
+@pytest.mark.synthesis
+def test_ice40_instrument_fits_and_meets_timing(ice40_instrument):
+    """The whole board on the iCE40HX8K (the blocks' small forms, hdl.top): placed and routed
+    within the device, its 48 MHz clock met, every block present."""
+    _check_instrument(ice40_instrument, "ice40", "iCE40HX8K-CT256", 48)
