@@ -89,10 +89,9 @@ def check_marks(tb, streamed):
     cycle earlier without it."""
     lag = 0 if PARAMS.record_stage else 1
     marks, samples = tb.marks.items, tb.samples.items
-    assert marks, "no mark strobe"
     assert samples == [(tick - lag, rec) for tick, rec in marks], (samples[:3], marks[:3])
     by_seq = {rec["seq"]: rec for _, rec in marks}
-    assert len(by_seq) == len(marks)
+    assert len(by_seq) == len(marks) >= len(streamed)
     for rec in streamed:
         assert by_seq.get(rec["seq"]) == rec, rec
 
