@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from sim.preset import load_preset
-from . import gateware, machine, paper, plots, report, speed
+from . import gateware, heading, machine, paper, plots, report, speed
 from .runs import run_tasks
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,6 +67,11 @@ def main(argv=None):
     preset = load_preset("paper")
     analysis = paper.analyse(pairs, gyro_of_preset(preset))
     sweep = paper.merge_sweep([r for lab, r in pairs if lab == "fig5"])
+    say("heading study: whole finds at random azimuths, fine finds off east, --target-sigma 16")
+    htasks = heading.plan(runs=heading.RUNS_QUICK if args.quick else heading.RUNS_FULL)
+    last[0] = 0
+    hres = heading.run_all(htasks, jobs=jobs, progress=progress)
+    hanalysis = heading.analyse(hres, gyro_of_preset(preset))
     rtl = None
     if not args.no_rtl:
         say("the gateware in the loop: the host's find against the RTL in Verilator")
@@ -84,14 +89,17 @@ def main(argv=None):
                                                           jobs=jobs)},
         "make_test": machine.make_test_time(args.make_test_log),
         "rtl_find": rtl,
+        "heading": {"analysis": hanalysis, "targets": heading.targets(hanalysis)},
         "notes": [],
     }
-    out["figures"] = plots.write_all(analysis, args.out)
+    out["figures"] = plots.write_all(analysis, args.out) + [
+        Path(heading.plot(hres, args.out / "heading.png")).name]
     out["wall_seconds"] = time.monotonic() - t0
     report.write(out, args.out)
-    report.write_runs([{"label": lab, **r} for lab, r in pairs], args.out)
+    report.write_runs([{"label": lab, **r} for lab, r in pairs]
+                      + [{"label": f"heading-{r['kind']}", **r} for r in hres], args.out)
     say(f"wrote {args.out / 'report.md'}")
-    for t in analysis["targets"]:
+    for t in analysis["targets"] + out["heading"]["targets"]:
         print(f"  {'MET ' if t['met'] else 'MISS'} {t['name']}: {t['value']}")
     return 0
 

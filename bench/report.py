@@ -258,6 +258,9 @@ def markdown(r):
     lines += _machine(r) + [""]
     lines += _fig3(a) + _fig4(a) + _fig5(a) + _diag(a) + _headline(a) + _rtl_find(r) + _gateware(r) + _speed(r)
     lines += _targets(a)
+    if r.get("heading"):
+        from .heading import markdown as heading_markdown
+        lines += heading_markdown(r["heading"]["analysis"])
     if r.get("notes"):
         lines += ["## Notes", ""] + [f"- {n}" for n in r["notes"]] + [""]
     return "\n".join(lines)

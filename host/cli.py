@@ -27,7 +27,7 @@ PROG = "nf-host"
 #: parser loads without numpy): the paper's ordinary and moving averages, the average of the
 #: interpolated mark angles, and the optimal (GLS) estimator.
 ESTIMATORS = ("ordinary", "moving", "interpolated", "optimal")
-DEFAULT_ESTIMATOR = "moving"
+DEFAULT_ESTIMATOR = "optimal"
 #: Boards and bitstream variants of ``nf-host load`` (as in hdl.build).
 LOAD_BOARDS = ("icehx8k-evn", "ulx3s-25f")
 LOAD_VARIANTS = ("bringup", "instrument")
@@ -102,6 +102,13 @@ def _sigma_arcsec(text):
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be > 0 arc-seconds, not {text}")
     return from_arcsec(value)
+
+
+def _arw(text):
+    value = _float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 °/√h, not {text}")
+    return value * math.pi / 180 / 60          # rad/sqrt(s)
 
 
 def _step_arcmin(text):
@@ -199,6 +206,12 @@ def _parents():
                    help="start points of the moving average, 1..N")
     g.add_argument("--target-sigma", metavar="ARCSEC", type=_sigma_arcsec,
                    help="stop a position's dwell once the live 1σ of the azimuth reaches this")
+    g.add_argument("--arw", metavar="DEG/√h", type=_arw,
+                   help="the gyro's angle random walk from a calibration (e.g. nf-host allan's "
+                        "arw), °/√h; default: measured on the find's own dwells")
+    g.add_argument("--turns", metavar="N", type=_count,
+                   help="bias-table revolutions each way during the find (BIAS_TURNS; default 1: "
+                        "a 4-s bias cycle, the grain of every dwell); the paper's is 8")
     g.add_argument("--east", metavar="DEG", type=_angle,
                    help="platform angle at which the sensitive axis points roughly east: skips the "
                         "coarse find")
@@ -392,7 +405,8 @@ def _board_kwargs(args):
 
 def _find_kwargs(args):
     return {"estimator": args.estimator, "samples": args.samples, "moving_points": args.moving_points,
-            "dwell": args.dwell, "target_sigma": args.target_sigma, "east_angle": args.east}
+            "dwell": args.dwell, "target_sigma": args.target_sigma, "east_angle": args.east,
+            "arw": args.arw, "turns": args.turns}
 
 
 def _kwargs(args, progress):
@@ -413,6 +427,7 @@ def _kwargs(args, progress):
         kw = {"file": args.file, "recover": args.recover, **_find_kwargs(args),
               "latitude": args.latitude, "settings": dict(args.settings), **common}
         del kw["east_angle"]                 # checked to be None: a replay moves no platform
+        del kw["turns"]                      # the file's: the bias cycle the records were taken at
         return kw
     if c == "allan":
         board = _board_kwargs(args) if args.file is None else {}

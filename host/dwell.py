@@ -8,9 +8,10 @@ import numpy as np
 
 from . import estimators as est
 from .errors import FindFailed
+from .noise import residual_stats, pooled_noise
 from .samples import samples_from_records, select_dwell, cycle_length, calibrate_k, Reason
 
-__all__ = ["MIN_SAMPLES"]
+__all__ = ["MIN_SAMPLES", "estimate_dwells"]
 
 #: Fewest good samples a position's rate is computed from.
 MIN_SAMPLES = 4
@@ -71,19 +72,18 @@ def _still_start(samples):
     return int(bad[-1]) + 1 if len(bad) else 0
 
 
-def _interpolation_var(samples):
-    """Variance of an interpolated mark angle, counts^2: the three timestamps of
-    ``4*(t_mark - t_ref1)/(t_ref1 - t_ref0)`` each rounded to a whole tick (1/12 tick^2), i.e.
-    ``(4/P)^2 * (1 + (1 + x)^2 + x^2) / 12`` with P the reference period and x the mark's lag
-    behind the last reference edge in periods, averaged over the dwell's marks."""
-    r = samples.records
-    p = (r["t_ref1"].astype(np.uint64) - r["t_ref0"].astype(np.uint64)).astype(np.float64)
-    lag = (r["t_mark"].astype(np.uint64) - r["t_ref1"].astype(np.uint64)).astype(np.int64)
-    ok = p > 0
-    if not np.any(ok):
-        return est.QUANTIZATION_VAR
-    x = lag[ok] / p[ok]
-    return float(np.mean((4.0 / p[ok]) ** 2 * (1 + (1 + x) ** 2 + x ** 2) / 12.0))
+def _dwell_start(samples, turns):
+    """Where a dwell may begin: the first still sample (:func:`_still_start`), or later, just
+    after the last half cycle that does not hold ``turns`` revolutions (the bias sequencer's
+    BIAS_TURNS was changed while it ran: the half cycle in progress keeps the old count)."""
+    a = _still_start(samples)
+    s = samples.s
+    zero = np.nonzero(s == 0)[0]
+    if len(zero) < 2:
+        return a
+    runs = np.diff(zero) - 1                     # revolutions between successive reversals
+    odd = np.nonzero((runs != turns) & (zero[1:] >= a))[0]
+    return max(a, int(zero[odd[-1] + 1])) if len(odd) else a
 
 
 def _uses_interpolation(estimator, samples):
@@ -97,49 +97,87 @@ def _uses_interpolation(estimator, samples):
     return valid > 0 and np.count_nonzero(samples.interp_ok) >= 0.9 * valid
 
 
-def _noise(inst, clock_hz, samples, *, interpolated):
-    """The noise model of the estimators: the gyro's ARW from the preset (None: estimated from
-    the dwell), and a white mark error of whole-count rounding (1/12 count^2) or of the
-    interpolation's timestamps (:func:`_interpolation_var`)."""
-    if inst.arw <= 0:
-        return None
-    white = _interpolation_var(samples) if interpolated else est.QUANTIZATION_VAR
-    return est.NoiseModel.from_arw(inst.arw, q=inst.q, clock_hz=clock_hz, white_var=white)
+def _noise(inst, clock_hz, samples, *, interpolated, pool=()):
+    """The estimators' noise model, measured (:mod:`host.noise`): the random walk and the
+    reversals' lock-in step from the interpolated residuals of this dwell and of the find's
+    other dwells (``pool``: their :class:`host.noise.ResidualStats`), or the random walk from a
+    calibration (``inst.arw`` > 0); a white mark error of whole-count rounding (1/12 count^2)
+    or of the interpolation's timestamps. None (the estimator's own fallback from this dwell's
+    residuals) when the data cannot give it."""
+    stats = list(pool) + [residual_stats(samples)]
+    return pooled_noise(stats, interpolated=interpolated, arw=inst.arw or None, q=inst.q,
+                        clock_hz=clock_hz)
 
 
-def _apply(samples, inst, *, estimator, m, clock_hz, k):
-    """One estimator on prepared samples (K given, or self-calibrated from them)."""
+def _apply(samples, inst, *, estimator, m, clock_hz, k, pool=()):
+    """One estimator on prepared samples (K given, or self-calibrated from them); ``pool``: the
+    residual statistics of the find's other dwells, for the noise model."""
     interp = _uses_interpolation(estimator, samples)
     if k is None:
         k = calibrate_k(samples, interpolated=interp).k
     kw = {"m": m} if estimator == "moving" else {}
     if estimator == "optimal":
         kw["interpolated"] = interp
-    noise = _noise(inst, clock_hz, samples, interpolated=interp)
+    noise = _noise(inst, clock_hz, samples, interpolated=interp, pool=pool)
     return est.ESTIMATORS[estimator](samples, k=k, q=inst.q, clock_hz=clock_hz, noise=noise, **kw)
 
 
-def _estimate(records, inst, *, estimator, m, clock_hz, k=None, cycles=None, label="dwell"):
-    """The rate of one dwell's records (whole bias cycles from the first still sample); returns
-    ``(RateEstimate, Samples)``. FindFailed when the dwell cannot give one."""
+def _select(records, inst, *, cycles, label):
+    """The samples of one dwell's records: whole bias cycles from the first still sample."""
     samples = None
     try:
         samples = _samples(records, inst)
-        samples = select_dwell(samples, turns=inst.turns, start=_still_start(samples),
-                               cycles=cycles)
-        e = _apply(samples, inst, estimator=estimator, m=m, clock_hz=clock_hz, k=k)
+        return select_dwell(samples, turns=inst.turns,
+                            start=_dwell_start(samples, inst.turns), cycles=cycles)
     except ValueError as exc:
-        why = ""
-        if samples is not None:
-            left = samples.left_out()
-            why = (f" ({int(np.count_nonzero(samples.valid))} of {len(samples)} samples good; "
-                   "left out: " + (", ".join(f"{k} {v}" for k, v in left.items()) or "none") + ")")
-        raise FindFailed(f"{label}: too few good samples for a rate{why}: {exc}") from exc
+        raise _too_few(label, samples, exc) from exc
+
+
+def _too_few(label, samples, exc):
+    why = ""
+    if samples is not None:
+        left = samples.left_out()
+        why = (f" ({int(np.count_nonzero(samples.valid))} of {len(samples)} samples good; "
+               "left out: " + (", ".join(f"{k} {v}" for k, v in left.items()) or "none") + ")")
+    return FindFailed(f"{label}: too few good samples for a rate{why}: {exc}")
+
+
+def _checked(e, label):
     if e.used < MIN_SAMPLES:
         reasons = ", ".join(f"{k} {v}" for k, v in e.left_out_reasons.items()) or "none"
         raise FindFailed(f"{label}: too few good samples: {e.used} used, {e.left_out} left out "
                          f"({reasons}); at least {MIN_SAMPLES} are needed")
-    return e, samples
+    return e
+
+
+def _estimate(records, inst, *, estimator, m, clock_hz, k=None, cycles=None, label="dwell",
+              pool=()):
+    """The rate of one dwell's records (whole bias cycles from the first still sample); returns
+    ``(RateEstimate, Samples)``. FindFailed when the dwell cannot give one."""
+    samples = _select(records, inst, cycles=cycles, label=label)
+    try:
+        e = _apply(samples, inst, estimator=estimator, m=m, clock_hz=clock_hz, k=k, pool=pool)
+    except ValueError as exc:
+        raise _too_few(label, samples, exc) from exc
+    return _checked(e, label), samples
+
+
+def estimate_dwells(dwells, inst, *, estimator, m, clock_hz, labels=None):
+    """The rates of several dwells of one find with one noise model pooled over all of them
+    (:mod:`host.noise`): ``dwells`` ``[(records, cycles)]``; returns ``[(RateEstimate,
+    Samples)]`` in order."""
+    labels = labels or [f"dwell {i + 1}" for i in range(len(dwells))]
+    smps = [_select(r, inst, cycles=c, label=lb) for (r, c), lb in zip(dwells, labels)]
+    stats = [residual_stats(s) for s in smps]
+    out = []
+    for i, (smp, lb) in enumerate(zip(smps, labels)):
+        try:
+            e = _apply(smp, inst, estimator=estimator, m=m, clock_hz=clock_hz, k=None,
+                       pool=stats[:i] + stats[i + 1:])
+        except ValueError as exc:
+            raise _too_few(lb, smp, exc) from exc
+        out.append((_checked(e, lb), smp))
+    return out
 
 
 def _cycles(n_samples, inst):
@@ -170,7 +208,7 @@ def _dwell(session, n_samples, label, *, live=None):
         have += len(recs)
         allr = buf[:have]
         smp = _samples(allr, session.inst)
-        a = _still_start(smp)
+        a = _dwell_start(smp, session.inst.turns)
         still = len(smp) - a
         for c in range(seen // period + 1, min(still, cycles * period) // period + 1):
             # every whole cycle reached by this batch, in order

@@ -15,6 +15,7 @@ here but GLS is linear, ``w_hat = sum_i g_i*y_i`` with ``sum g_i d_i = 1`` and
 ``sum g_i s_i = 0``, so its variance is exact under the model::
 
     var = white_var * sum_k (g_{k-1} - g_k)^2 + rw_var * sum_i g_i^2 d_i
+          + rev_var * sum_{i: s_i = 0} g_i^2
 
 (mark ``k`` closes sample ``k-1`` and opens sample ``k``; ``g`` is 0 for samples left out).
 When K is self-calibrated, the calibration's own weights are folded into ``g``. Every estimator
@@ -54,15 +55,21 @@ QUANTIZATION_VAR = 1.0 / 12.0
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """White mark noise plus angle random walk, in counts and ticks."""
+    """White mark noise plus angle random walk plus a lock-in step at each reversal, in counts
+    and ticks."""
     white_var: float    #: variance of each mark's angle error, counts^2
     rw_var: float       #: angle random walk: variance growth, counts^2 per tick
+    #: variance of the angle a reversal sample (s = 0) gains or loses as the table's rate
+    #: passes through the lock-in band, counts^2 (the Adler equation's crossing error: a step
+    #: of the cumulative angle, so an increment noise of that sample alone)
+    rev_var: float = 0.0
 
     @classmethod
-    def from_arw(cls, arw, *, q, clock_hz, white_var=QUANTIZATION_VAR):
+    def from_arw(cls, arw, *, q, clock_hz, white_var=QUANTIZATION_VAR, rev_var=0.0):
         """From an angle random walk coefficient ``arw`` (rad/sqrt(s), e.g. an Allan fit; 1 °/sqrt(h)
         is DEG / 60 rad/sqrt(s)) and the mark error (default: whole-count rounding)."""
-        return cls(white_var=float(white_var), rw_var=float((arw / q) ** 2 / clock_hz))
+        return cls(white_var=float(white_var), rw_var=float((arw / q) ** 2 / clock_hz),
+                   rev_var=float(rev_var))
 
     def random_walk(self, *, q, clock_hz):
         """The angle random walk coefficient, rad/sqrt(s) (eq. 7's Rw)."""
@@ -143,12 +150,15 @@ def _default_noise(samples, *, k, interpolated):
                           white_var=None if interpolated else QUANTIZATION_VAR)
 
 
-def weights_variance(g, durations, noise):
-    """Variance of ``sum g_i*y_i`` under ``noise`` (see the module doc); ``g`` one per sample."""
+def weights_variance(g, durations, noise, s=None):
+    """Variance of ``sum g_i*y_i`` under ``noise`` (see the module doc); ``g`` one per sample,
+    ``s`` the table directions (their 0s take the reversal term; None: no reversal samples)."""
     g = np.asarray(g, dtype=np.float64)
     c = np.concatenate([[0.0], g]) - np.concatenate([g, [0.0]])
+    rev = 0.0 if s is None else float(np.sum(g[np.asarray(s) == 0] ** 2))
     return float(noise.white_var * (c @ c)
-                 + noise.rw_var * np.sum(g * g * np.asarray(durations, dtype=np.float64)))
+                 + noise.rw_var * np.sum(g * g * np.asarray(durations, dtype=np.float64))
+                 + noise.rev_var * rev)
 
 
 def _finish(method, samples, g, *, use, y, k, interpolated, noise, q, clock_hz, details):
@@ -168,7 +178,7 @@ def _finish(method, samples, g, *, use, y, k, interpolated, noise, q, clock_hz, 
     rate = float(g @ a)
     if noise is None:
         noise = _default_noise(samples, k=None if calibrated else k, interpolated=interpolated)
-    sigma = math.sqrt(weights_variance(g_eff, samples.duration, noise))
+    sigma = math.sqrt(weights_variance(g_eff, samples.duration, noise, samples.s))
     have_units = q is not None and clock_hz is not None
     return RateEstimate(
         method=method, counts_per_tick=rate, sigma_counts_per_tick=sigma,
@@ -273,9 +283,12 @@ def optimal(samples, *, k=None, q=None, clock_hz=None, noise=None, interpolated=
 
     Written on the increments (the same estimator: they are differences of the cumulative angle,
     whose unknown start is differenced away): ``y_i = w*d_i (+ K*s_i) + u_i + e_i - e_(i-1)``, so
-    the covariance is tridiagonal, ``rw_var*d_i + 2*white_var`` on the diagonal and
-    ``-white_var`` between consecutive used samples (they share a mark), and is solved by the
-    Thomas algorithm. ``k=None`` fits K as a second regressor; ``noise=None`` estimates it from
+    the covariance is tridiagonal, ``rw_var*d_i + 2*white_var`` on the diagonal (plus
+    ``rev_var`` for a reversal sample, s = 0) and ``-white_var`` between consecutive used samples
+    (they share a mark), and is solved by the Thomas algorithm. A reversal sample spans a few
+    tens of milliseconds and carries almost nothing of the rate; what it carries is the chain of
+    mark angles across the reversal, which matters for whole counts (without it each half cycle
+    has two rounded end points of its own) and hardly at all for interpolated marks. ``k=None`` fits K as a second regressor; ``noise=None`` estimates it from
     the dwell (:func:`estimate_noise`). ``interpolated`` uses the interpolated increments.
     """
     use, y = _y(samples, interpolated)
@@ -291,7 +304,7 @@ def optimal(samples, *, k=None, q=None, clock_hz=None, noise=None, interpolated=
     s = samples.s.astype(np.float64)
     scale = d[use].mean()
     idx = np.nonzero(use)[0]
-    diag = rw * d[idx] + 2.0 * white
+    diag = rw * d[idx] + 2.0 * white + noise.rev_var * (s[idx] == 0)
     off = np.where(np.diff(idx) == 1, -white, 0.0)
     if k is None:
         x = np.column_stack([d[idx] / scale, s[idx]])

@@ -6,12 +6,14 @@ board (``--device URL`` or discovery) and for the twin (``--sim``: the board mod
 Records are written to the data file (``--out``) as they arrive, before anything is computed from
 them. Results are dicts in SI (``host.output`` formats them).
 
-A find: the bias table runs throughout; coarse find over four platform positions (least squares,
-:func:`host.solvers.n_position`), then the east-west fine find: the sensitive axis turned to east,
-one dwell of whole bias cycles, a 180° turn, a second dwell, and the exact two-position solution
-with the two measured platform angles (:func:`host.solvers.two_position`).
+A find: the bias table runs throughout, at a short bias cycle (:mod:`host.coarse`); a coarse find
+over three platform positions, then the east-west fine find: the sensitive axis turned to east,
+one dwell of whole bias cycles, a 180° turn, a second dwell; the exact two-position solution with
+the two measured platform angles (:func:`host.solvers.two_position`), refined by one weighted
+solve over every position, coarse ones included (:func:`host.solvers.joint_solve`).
 """
 
+import dataclasses
 import math
 import os
 
@@ -21,9 +23,11 @@ from .board import open_board
 from .errors import NfError, UsageError, FindFailed, LinkLost
 from . import estimators as est
 from .samples import cycle_length, calibrate_k, platform_angle
-from .solvers import two_position, n_position, horizontal_earth_rate
+from .solvers import two_position, joint_solve, joint_sigma, horizontal_earth_rate
+from .coarse import FIND_TURNS, coarse_find, fine_samples_for_budget, nearer_of_east_west
 from .session import Instrument, Session, open_session, _check_latitude
-from .dwell import MIN_SAMPLES, _samples, _apply, _estimate, _cycles, _dwell
+from .dwell import MIN_SAMPLES, _samples, _apply, _estimate, _cycles, _dwell, estimate_dwells
+from .noise import residual_stats
 
 __all__ = ["Instrument", "find", "campaign", "sweep", "record", "replay", "status", "allan", "load",
            "Session", "open_session"]
@@ -32,36 +36,22 @@ _TWO_PI = 2 * math.pi
 ARCSEC = math.pi / 180 / 3600
 
 
-def _coarse(session, *, estimator, progress):
-    angles = [0.0, math.pi / 2, math.pi, 3 * math.pi / 2]
-    w, p, s = [], [], []
-    for i, a in enumerate(angles):
-        _step(progress, i, len(angles), "coarse find")
-        session.move_to(a)
-        recs, _ = _dwell(session, 2 * session.inst.turns, f"coarse{i}")
-        e, smp = _estimate(recs, session.inst, estimator=estimator, m=None,
-                           clock_hz=session.clock_hz, cycles=1, label=f"coarse position {i + 1}")
-        w.append(e.rate)
-        s.append(e.sigma)
-        p.append(platform_angle(smp, plat_cpr=session.inst.plat_cpr))
-    _step(progress, len(angles), len(angles), "coarse find")
-    sol = n_position(np.array(w), np.array(p), sigma_w=np.array(s), latitude=session.latitude)
-    return sol
-
-
 def _step(progress, done, total, label):
     if progress is not None:
         progress.step(done, total, label)
 
 
 class _LiveSigma:
-    """Live 1σ of the azimuth during the fine find (eq. 6 with the estimator's σ under the noise
-    model): while dwell 1 runs, ``sqrt(2)*s1/(2*Omega_h)`` (an equal second dwell assumed);
-    while dwell 2 runs, ``hypot(s1, s2)/(2*Omega_h)`` with s1 the first dwell's final σ. K is
-    the first dwell's (nominal ACC_K before). Keeps the trace ``(board time s, σ rad, position)``
-    and says when the target is reached."""
+    """Live 1σ of the azimuth during the fine find: the 1σ of the final weighted solve
+    (:func:`host.solvers.joint_sigma`) over the coarse positions (``extra``: their platform
+    angles and rate σ) and the fine pair, with the estimator's σ under the noise model; while
+    dwell 1 runs, an equal second dwell is assumed; while dwell 2 runs, dwell 1's final σ is
+    used. Without coarse positions this is eq. 6: ``sqrt(2)*s1/(2*Omega_h)``, then
+    ``hypot(s1, s2)/(2*Omega_h)``. K is the first dwell's (nominal ACC_K before). Keeps the
+    trace ``(board time s, σ rad, position)`` and says when the target is reached."""
 
-    def __init__(self, session, *, estimator, m, target, progress, total):
+    def __init__(self, session, *, estimator, m, target, progress, total, az0=0.0, p1=None,
+                 extra=()):
         self.s = session
         self.estimator, self.m, self.target = estimator, m, target
         self.progress, self.total = progress, total
@@ -71,20 +61,36 @@ class _LiveSigma:
         self.k = session.inst.rlg_cpr
         self.trace = []
         self.at_cycles = []
+        self.pool = []
+        self.az0 = az0
+        self.p1 = (math.pi / 2 - az0) % _TWO_PI if p1 is None else p1
+        self.extra = list(extra)
 
-    def first_done(self, e):
+    def first_done(self, e, samples):
         self.sigma1, self.k, self.position = e.sigma, e.k, 2
+        self.samples1 = samples
+
+    def _at(self, samples, pool):
+        return _apply(samples, self.s.inst, estimator=self.estimator, m=self.m,
+                      clock_hz=self.s.clock_hz, k=self.k, pool=pool)
 
     def sigma(self, samples):
         try:
-            e = _apply(samples, self.s.inst, estimator=self.estimator, m=self.m,
-                       clock_hz=self.s.clock_hz, k=self.k)
+            if self.position == 1:
+                e = self._at(samples, self.pool)
+                other = e.sigma
+            else:           # both dwells under one noise model, as the final solve has it
+                e = self._at(samples, self.pool + [residual_stats(self.samples1)])
+                other = self._at(self.samples1, self.pool + [residual_stats(samples)]).sigma
         except (ValueError, np.linalg.LinAlgError):
             return None
-        if e.sigma is None or e.used < 2:
+        if e.sigma is None or e.used < 2 or other is None:
             return None
-        other = e.sigma if self.sigma1 is None else self.sigma1
-        return math.hypot(e.sigma, other) / (2 * self.omega_h)
+        if not self.extra:
+            return math.hypot(e.sigma, other) / (2 * self.omega_h)
+        p = [a for a, _ in self.extra] + [self.p1, self.p1 + math.pi]
+        s = [x for _, x in self.extra] + [other, e.sigma]
+        return joint_sigma(self.az0, p, s, latitude=self.s.latitude)
 
     def __call__(self, samples, still, whole):
         sig = self.sigma(samples)
@@ -101,21 +107,29 @@ class _LiveSigma:
         return bool(whole and self.target is not None and sig is not None and sig <= self.target)
 
 
-def fine_find(session, *, az0, estimator="moving", samples=None, moving_points=None,
-              p1=None, progress=None, target_sigma=None):
+def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=None,
+              p1=None, progress=None, target_sigma=None, coarse=None):
     """The east-west two-position fine find around the coarse azimuth ``az0``.
 
     ``samples`` per position (rounded to whole bias cycles; default the preset's);
     ``target_sigma`` (rad): end a dwell early, at a whole bias cycle, once the live 1σ of the
     azimuth (:class:`_LiveSigma`) is at or below it. Sets ``session.last_dwells`` (the records of
-    the two dwells), ``session.last_cycles`` and ``session.live`` (the live σ)."""
+    the two dwells), ``session.last_cycles`` and ``session.live`` (the live σ). ``coarse``: the
+    coarse find (:class:`host.coarse.CoarseResult`), whose positions the live σ counts. Without
+    ``p1`` the sensitive axis goes first to east or to west, whichever is nearer."""
     inst = session.inst
     n = samples or inst.samples
     if p1 is None:
-        p1 = (math.pi / 2 - az0) % _TWO_PI          # sensitive axis to east
+        p1 = nearer_of_east_west(az0, session.platform_angle())
     period = cycle_length(inst.turns)
+    extra = [] if coarse is None else [(a, e.sigma) for a, e in zip(coarse.angles,
+                                                                    coarse.estimates)]
     live = _LiveSigma(session, estimator=estimator, m=moving_points, target=target_sigma,
-                      progress=progress, total=_cycles(n, inst) * period)
+                      progress=progress, total=_cycles(n, inst) * period, az0=az0, p1=p1,
+                      extra=extra)
+    if coarse is not None:          # the noise model pooled over the dwells so far
+        live.pool = [residual_stats(s) for s in coarse.samples]
+    session.event("fine_find", azimuth=az0, p1=p1)
     angles, ests, dwells, cycles = [], [], [], []
     for i, p in enumerate((p1, p1 + math.pi)):
         _step(progress, 0, live.total, f"fine find {i + 1}/2: platform move")
@@ -128,7 +142,11 @@ def fine_find(session, *, az0, estimator="moving", samples=None, moving_points=N
         cycles.append(c)
         angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
         if i == 0:
-            live.first_done(e)
+            live.first_done(e, smp)
+    # the final rates with one noise model measured on both dwells
+    ests = [e for e, _ in estimate_dwells(list(zip(dwells, cycles)), inst, estimator=estimator,
+                                          m=moving_points, clock_hz=session.clock_hz,
+                                          labels=["fine position 1", "fine position 2"])]
     session.last_dwells = dwells
     session.last_cycles = cycles
     session.live = live
@@ -146,8 +164,9 @@ def compare_estimators(session, dwells, angles, *, az0, moving_points=None, cycl
     per = list(cycles) if isinstance(cycles, (list, tuple)) else [cycles] * len(dwells)
     out = {}
     for name in est.ESTIMATORS:
-        pair = [_estimate(r, session.inst, estimator=name, m=moving_points,
-                          clock_hz=session.clock_hz, cycles=c)[0] for r, c in zip(dwells, per)]
+        pair = [e for e, _ in estimate_dwells(list(zip(dwells, per)), session.inst,
+                                              estimator=name, m=moving_points,
+                                              clock_hz=session.clock_hz)]
         sol = two_position(pair[0].rate, pair[1].rate, p1=angles[0], p2=angles[1],
                            latitude=session.latitude, az0_hint=az0)
         out[name] = sol.azimuth
@@ -155,7 +174,7 @@ def compare_estimators(session, dwells, angles, *, az0, moving_points=None, cycl
 
 
 def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycles=None,
-            live=None):
+            live=None, coarse_estimates=None):
     clock = session.clock_hz if session.board is not None else None
     res = {
         "azimuth": sol.azimuth,
@@ -170,6 +189,8 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycl
         "rates": [e.rate for e in ests],
         "gyro_bias": sol.bias,
         "latitude": session.latitude,
+        "bias_turns": session.inst.turns,
+        "noise": _noise_summary(ests[0], session.inst, clock),
     }
     if cycles is not None:
         res["cycles_per_position"] = list(cycles)
@@ -181,6 +202,11 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycl
             res["target_sigma"] = live.target
     if coarse is not None:
         res["coarse_azimuth"] = coarse.azimuth
+        if coarse_estimates is not None:
+            res["coarse_positions"] = [
+                {"position": i + 1, "platform_angle": coarse.angles[i], "rate": e.rate,
+                 "rate_sigma": e.sigma, "duration": e.duration / clock if clock else None}
+                for i, e in enumerate(coarse_estimates)]
     if board_seconds is not None:
         res["find_duration"] = board_seconds
     if session.truth:
@@ -190,32 +216,75 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycl
     return res
 
 
+def _noise_summary(e, inst, clock_hz):
+    """Where the 1σ comes from: the noise model's angle random walk (rad/sqrt(s)) and the 1σ
+    of a reversal's lock-in step (rad), measured on the find's dwells or calibrated (``--arw``)."""
+    n = e.noise
+    out = {"source": "calibration (--arw)" if inst.arw else "measured on the find's dwells"}
+    if n is not None and clock_hz:
+        out["random_walk"] = n.random_walk(q=inst.q, clock_hz=clock_hz)
+        out["reversal_step"] = math.sqrt(n.rev_var) * inst.q
+    return out
+
+
+def _final_solve(session, sol, fine, coarse, *, estimator, moving_points, az0):
+    """The fine pair's rates and, after a coarse find, one weighted solve over every position
+    (:func:`host.solvers.joint_solve`), with one noise model pooled over all dwells."""
+    dwells = list(fine) + (list(zip(coarse.dwells, coarse.cycles)) if coarse else [])
+    labels = ["fine position 1", "fine position 2"] + [
+        f"coarse position {i + 1}" for i in range(len(dwells) - 2)]
+    pairs = estimate_dwells(dwells, session.inst, estimator=estimator, m=moving_points,
+                            clock_hz=session.clock_hz, labels=labels)
+    ests = [e for e, _ in pairs]
+    angles = [platform_angle(s, plat_cpr=session.inst.plat_cpr) for _, s in pairs]
+    sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
+                       latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
+                       az0_hint=az0)
+    if len(ests) > 2:
+        sol = joint_solve(sol, [e.rate for e in ests], angles, [e.sigma for e in ests],
+                          latitude=session.latitude)
+    return sol, ests[:2], angles[:2], ests[2:]
+
+
 def _run_find(session, *, estimator, samples, moving_points, east_angle, progress, coarse=True,
-              target_sigma=None):
+              target_sigma=None, turns=None):
     b = session.board
+    if turns is None:       # the reversal-aware estimator runs at a short cycle; the paper's at theirs
+        turns = FIND_TURNS if estimator == "optimal" else session.inst.turns
+    session.inst = dataclasses.replace(session.inst, turns=turns)
     inst = session.inst
     t0 = b.board_time()
     b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0,
                 acc_k=inst.rlg_cpr, bias_mark_timeout=10.0)
     b.set_platform_profile(inst.profile())
     b.stream(True)
+    session.event("bias_turns", turns=inst.turns)
     if not (b.read_reg("BIAS_STATUS") >> 20) & 1:
         b.bias_start()
         session.event("bias_start")
-        session.wait_records(3)
+        session.wait_records(1)     # the table runs (the first revolution is not a sample)
     c = None
     if east_angle is None:
-        c = _coarse(session, estimator="ordinary", progress=progress)
+        c = coarse_find(session, estimator=estimator,
+                        step=lambda d, n, lb: _step(progress, d, n, lb))
         az0 = c.azimuth
-        p1 = None
+        here = session.platform_angle()
+        p1 = nearer_of_east_west(az0, here)
+        if samples is None:
+            samples = fine_samples_for_budget(
+                session, coarse=c, elapsed=b.board_time() - t0,
+                move_to_east=(p1 - here + math.pi) % _TWO_PI - math.pi)
     else:
         p1 = east_angle
         az0 = (math.pi / 2 - east_angle) % _TWO_PI
     sol, ests, angles = fine_find(session, az0=az0, estimator=estimator, samples=samples,
                                   moving_points=moving_points, p1=p1, progress=progress,
-                                  target_sigma=target_sigma)
+                                  target_sigma=target_sigma, coarse=c)
+    sol, ests, angles, coarse_ests = _final_solve(
+        session, sol, zip(session.last_dwells, session.last_cycles), c, estimator=estimator,
+        moving_points=moving_points, az0=az0)
     return _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
-                   cycles=session.last_cycles, live=session.live)
+                   cycles=session.last_cycles, live=session.live, coarse_estimates=coarse_ests)
 
 
 def _samples_of(samples, dwell):
@@ -265,18 +334,20 @@ def _link_summary(session):
 
 
 def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
-         estimator="moving", samples=None, moving_points=None, dwell=None, target_sigma=None,
-         east_angle=None, out=None, plot=None, progress=None):
-    """One north find; returns the azimuth of the platform zero with its 1σ."""
+         estimator="optimal", samples=None, moving_points=None, dwell=None, target_sigma=None,
+         east_angle=None, arw=None, turns=None, out=None, plot=None, progress=None):
+    """One north find; returns the azimuth of the platform zero with its 1σ. ``arw``: a
+    calibrated angle random walk, rad/sqrt(s) (default: measured on the find's dwells)."""
     if estimator not in est.ESTIMATORS:
         raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
-                     latitude=latitude, out=out, command="find", progress=progress)
+                     latitude=latitude, out=out, command="find", progress=progress,
+                     arw=arw)
     exc = None
     try:
         res = _run_find(s, estimator=estimator, samples=_samples_of(samples, dwell),
                         moving_points=moving_points, east_angle=east_angle, progress=progress,
-                        target_sigma=target_sigma)
+                        target_sigma=target_sigma, turns=turns)
         s.board.bias_stop()
         res["link"] = _link_summary(s)
     except BaseException as e:
@@ -300,18 +371,20 @@ def _safe_stop(session):
 
 
 def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, settings=None,
-             latitude=None, estimator="moving", samples=None, moving_points=None, dwell=None,
-             target_sigma=None, east_angle=None, out=None, plot=None, progress=None):
+             latitude=None, estimator="optimal", samples=None, moving_points=None, dwell=None,
+             target_sigma=None, east_angle=None, arw=None, turns=None, out=None, plot=None, progress=None):
     """``runs`` finds in a row on one board; each run's azimuth and the scatter (paper Fig. 3)."""
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
-                     latitude=latitude, out=out, command="campaign", progress=progress)
+                     latitude=latitude, out=out, command="campaign", progress=progress,
+                     arw=arw)
     exc = None
     try:
         results = []
         for i in range(runs):
             results.append(_run_find(s, estimator=estimator, samples=_samples_of(samples, dwell),
                                      moving_points=moving_points, east_angle=east_angle,
-                                     progress=progress, target_sigma=target_sigma))
+                                     progress=progress, target_sigma=target_sigma,
+                                     turns=turns))
         s.board.bias_stop()
         az = np.array([r["azimuth"] for r in results])
         mean = math.atan2(np.sin(az).mean(), np.cos(az).mean()) % _TWO_PI
@@ -397,9 +470,9 @@ def _input_rate(records, inst, clock_hz):
     return t, a / d
 
 
-def replay(*, file, recover=False, estimator="moving", samples=None, moving_points=None,
+def replay(*, file, recover=False, estimator="optimal", samples=None, moving_points=None,
            dwell=None, target_sigma=None, east_angle=None, latitude=None, settings=None,
-           plot=None, progress=None):
+           arw=None, plot=None, progress=None):
     """Re-process a data file's fine-find dwells with any estimator (``plot``: the σ of the
     azimuth against time over the dwells, as the live σ of a find)."""
     from .datafile import read_datafile
@@ -409,7 +482,10 @@ def replay(*, file, recover=False, estimator="moving", samples=None, moving_poin
     preset = Preset.from_dict(header["preset"]) if header.get("preset") else None
     if preset is None:
         raise NfError(f"{file}: no preset in the header; cannot interpret the records")
-    inst = Instrument.from_preset(preset)
+    inst = Instrument.from_preset(preset, arw=arw)
+    turns = [ev.get("turns") for ev in events if ev.get("type") == "bias_turns"]
+    if turns and turns[-1]:
+        inst = dataclasses.replace(inst, turns=int(turns[-1]))
     lat = latitude
     if lat is None and header.get("latitude") is not None:
         lat = header["latitude"]["rad"]
@@ -422,25 +498,60 @@ def replay(*, file, recover=False, estimator="moving", samples=None, moving_poin
     if len(fine) < 2:
         raise FindFailed(f"{file}: holds {len(fine)} complete fine dwells, a find needs 2")
     fine = fine[-2:]
-    ests, angles, smps = [], [], []
-    for i, (label, recs, cyc) in enumerate(fine):
-        e, smp = _estimate(recs, inst, estimator=estimator, m=moving_points, clock_hz=clock,
-                           cycles=cyc, label=f"fine position {i + 1}")
-        ests.append(e)
-        smps.append(smp)
-        angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
-    az_hint = (math.pi / 2 - angles[0]) % _TWO_PI
-    sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1], latitude=lat,
-                       sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma, az0_hint=az_hint)
+    fine_start = next((ev for ev in reversed(events) if ev.get("type") == "dwell_start"
+                       and ev.get("label") == fine[0][0]), None)
+    # the coarse dwells of the same find (those before its fine pair)
+    first_fine = next(i for i, d in enumerate(dwells) if d is fine[0])
+    coarse, seen = [], set()
+    for d in reversed(dwells[:first_fine]):
+        if not d[0].startswith("coarse"):
+            break
+        base = d[0].split(".")[0]           # a repeated coarse dwell: its last attempt
+        if base not in seen:
+            seen.add(base)
+            coarse.insert(0, d)
+    pairs = estimate_dwells([(recs, cyc) for _, recs, cyc in fine], inst, estimator=estimator,
+                            m=moving_points, clock_hz=clock,
+                            labels=["fine position 1", "fine position 2"])
+    ests = [e for e, _ in pairs]
+    smps = [s for _, s in pairs]
+    angles = [platform_angle(s, plat_cpr=inst.plat_cpr) for s in smps]
     session = Session(None, inst, latitude=lat,
                       truth=(header.get("metadata") or {}).get("truth"))
-    res = _result(sol, ests, angles, session, cycles=[c for _, _, c in fine])
+    # the branch: the azimuth the find steered by (position 1 may be west), else east first
+    plan = [ev for ev in events[:events.index(fine_start)]
+            if ev.get("type") == "fine_find"] if fine_start is not None else []
+    az_hint = plan[-1]["azimuth"] if plan and plan[-1].get("azimuth") is not None \
+        else (math.pi / 2 - angles[0]) % _TWO_PI
+    sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1], latitude=lat,
+                       sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma, az0_hint=az_hint)
+    c = None
+    if coarse:
+        c = _ReplayCoarse([recs for _, recs, _ in coarse], [cyc for _, _, cyc in coarse])
+    sol, ests, angles, coarse_ests = _final_solve(
+        _ReplaySession(inst, lat, clock), sol, [(recs, cyc) for _, recs, cyc in fine], c,
+        estimator=estimator, moving_points=moving_points, az0=az_hint)
+    res = _result(sol, ests, angles, session, cycles=[c_ for _, _, c_ in fine])
     res["position_duration"] = [e.duration / clock for e in ests]
     if plot is not None:
         from .plots import plot_live_sigma
         plot_live_sigma(plot, _replay_trace(smps, ests, inst, estimator, moving_points, clock, lat),
                         result=res)
     return res
+
+
+class _ReplaySession:
+    """What :func:`_final_solve` needs of a session, for a replay."""
+
+    def __init__(self, inst, latitude, clock_hz):
+        self.inst, self.latitude, self.clock_hz = inst, latitude, clock_hz
+
+
+class _ReplayCoarse:
+    """A file's coarse dwells, for :func:`_final_solve`."""
+
+    def __init__(self, dwells, cycles):
+        self.dwells, self.cycles = dwells, cycles
 
 
 def _replay_trace(smps, ests, inst, estimator, m, clock, lat):
@@ -451,7 +562,7 @@ def _replay_trace(smps, ests, inst, estimator, m, clock, lat):
         for n in range(2, len(smp) + 1):
             try:
                 e = _apply(smp[:n], inst, estimator=estimator, m=m, clock_hz=clock,
-                           k=ests[0].k if pos else ests[0].k)
+                           k=ests[0].k, pool=[residual_stats(smps[0])] if pos else [])
             except (ValueError, np.linalg.LinAlgError):
                 continue
             other = e.sigma if pos == 0 else ests[0].sigma
@@ -512,18 +623,20 @@ def allan(*, file=None, recover=False, duration=None, angle=None, out=None, devi
 
 
 def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, settings=None,
-          latitude=None, estimator="moving", samples=None, moving_points=None, dwell=None,
-          target_sigma=None, east_angle=None, out=None, plot=None, progress=None):
+          latitude=None, estimator="optimal", samples=None, moving_points=None, dwell=None,
+          target_sigma=None, east_angle=None, arw=None, turns=None, out=None, plot=None, progress=None):
     """Linearity near east (paper Fig. 5): ``count`` fine finds, the first position stepped by
     ``step_angle`` each time; the measured heading at position 1 against the step number."""
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
-                     latitude=latitude, out=out, command="sweep", progress=progress)
+                     latitude=latitude, out=out, command="sweep", progress=progress,
+                     arw=arw)
     n = _samples_of(samples, dwell)
     exc = None
     try:
         first = _run_find(s, estimator=estimator, samples=n, moving_points=moving_points,
-                          east_angle=east_angle, progress=progress, target_sigma=target_sigma)
-        p_east = first["headings"][0]["platform_angle"]
+                          east_angle=east_angle, progress=progress, target_sigma=target_sigma,
+                          turns=turns)
+        p_east = (math.pi / 2 - first["azimuth"]) % _TWO_PI    # position 1 may have been west
         xs, ys, sig = [], [], []
         for i in range(count):
             _step(progress, i, count, "sweep")

@@ -37,6 +37,8 @@ __all__ = ["Reason", "Samples", "samples_from_records", "interpolated_mark_angle
 
 #: Fractional bits of the gateware's fixed-point K (``ACC_K``).
 FRAC_BITS = 16
+#: Platform angle of an encoder count c, in counts: the middle of [c, c + 1).
+ENCODER_CENTRE = 0.5
 #: Interpolation: longest extrapolation past t_ref1, in reference periods (t_ref1 - t_ref0).
 MAX_EXTRAPOLATION = 2.0
 #: Interpolation: how far (counts) the interpolated angle may lie outside [rlg_mark, rlg_mark + 1].
@@ -337,12 +339,15 @@ def platform_angle(samples_or_records, *, plat_cpr):
     """Mean platform angle over a dwell's records, rad in [0, 2*pi).
 
     ``plat_cpr``: platform-encoder counts per revolution. Counts increase clockwise (seen from
-    above), as azimuth does. The mean is taken about the first record's position, so it is right
+    above), as azimuth does. An x4 count ``c`` says the angle lies between the encoder's edges
+    ``c`` and ``c + 1`` (edge 0 is the index): its best estimate is the middle,
+    ``c + ENCODER_CENTRE`` (taking ``c`` itself biased every find by half a count, 1.24″ on
+    the paper's 2^19-count encoder). The mean is taken about the first record's position, so it is right
     across the encoder's wrap.
     """
     r = samples_or_records.records if isinstance(samples_or_records, Samples) else \
         np.asarray(samples_or_records)
     pos = r["plat_pos"].astype(np.int64)
     rel = _wrap32(pos - pos[0])
-    mean = pos[0] + rel.mean()
+    mean = pos[0] + rel.mean() + ENCODER_CENTRE
     return float(np.mod(mean / plat_cpr, 1.0) * 2 * np.pi)

@@ -26,16 +26,21 @@ class Instrument:
     steps_per_count: float      #: platform motor steps per encoder count
     move_time: float            #: duration of a 180° platform move, s
     samples: int                #: default samples per fine position
-    arw: float = 0.0            #: angle random walk from the gyro's description, rad/sqrt(s)
+    #: calibrated angle random walk, rad/sqrt(s) (``--arw``, e.g. from ``nf-host allan``); 0:
+    #: measured on the find's own dwells (:mod:`host.noise`). Never the twin's preset: a real
+    #: gyro's ARW is not known in advance, and the 1σ must say what the data show.
+    arw: float = 0.0
 
     @classmethod
-    def from_preset(cls, preset):
+    def from_preset(cls, preset, *, arw=None):
+        """What the host knows of the instrument described by ``preset``; ``arw``: a
+        calibrated angle random walk, rad/sqrt(s) (None: measured on the data)."""
         r, t, p = preset.rlg, preset.table, preset.platform
         return cls(q=r.pulse_equivalent, rlg_cpr=_TWO_PI / r.pulse_equivalent,
                    bias_cpr=t.counts_per_rev, turns=t.turns, plat_cpr=p.counts_per_rev,
                    steps_per_count=p.steps_per_rev / p.counts_per_rev,
                    move_time=preset.procedure.platform_move_time,
-                   samples=preset.procedure.samples_per_position, arw=r.arw)
+                   samples=preset.procedure.samples_per_position, arw=float(arw or 0.0))
 
     def profile(self):
         """A platform profile that turns 180° in about ``move_time``: 1/8 of it ramping each way."""
@@ -112,6 +117,11 @@ class Session:
         got.append(self.take())
         return np.concatenate(got)
 
+    def platform_angle(self):
+        """The platform's angle now, rad in [0, 2*pi) (its encoder count)."""
+        count = self.board.read_reg("PLAT_COUNT") % self.inst.plat_cpr
+        return count / self.inst.plat_cpr * _TWO_PI
+
     def move_to(self, angle):
         """Turn the platform to ``angle`` (rad); returns the settled encoder position."""
         b = self.board
@@ -127,8 +137,9 @@ class Session:
 
 
 def open_session(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
-                 out=None, command="find", progress=None):
-    """Open the board (real or ``--sim``) and the data file."""
+                 out=None, command="find", progress=None, arw=None):
+    """Open the board (real or ``--sim``) and the data file; ``arw``: a calibrated angle
+    random walk, rad/sqrt(s) (None: measured on the find's dwells)."""
     from sim.preset import load_preset
     truth = None
     overrides = dict(settings or {})
@@ -155,7 +166,7 @@ def open_session(*, device=None, sim=False, preset=None, seed=None, settings=Non
         writer = DataWriter(out, command=command, preset=the_preset.to_dict(),
                             board=board.status() if hasattr(board, "status") else None,
                             latitude=latitude, metadata={"truth": truth} if truth else None)
-    inst = Instrument.from_preset(the_preset)
+    inst = Instrument.from_preset(the_preset, arw=arw)
     return Session(board, inst, latitude=latitude, truth=truth, writer=writer, progress=progress)
 
 

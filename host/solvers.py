@@ -29,7 +29,7 @@ from .estimators import quantization_term
 from .units import OMEGA_E, DEG, wrap_2pi, wrap_pi
 
 __all__ = ["LatitudeError", "MAX_LATITUDE", "horizontal_earth_rate", "TwoPositionSolution",
-           "two_position", "two_position_from_estimates", "NPositionSolution", "n_position", "sigma_gyro", "sigma_azimuth_eq6",
+           "two_position", "two_position_from_estimates", "joint_solve", "joint_sigma", "NPositionSolution", "n_position", "sigma_gyro", "sigma_azimuth_eq6",
            "sigma_azimuth_eq8", "eq8_terms"]
 
 #: Largest |latitude| the method is used at, rad: beyond it the horizontal Earth rate is too small.
@@ -104,6 +104,53 @@ def two_position_from_estimates(est1, est2, *, p1, p2, latitude, az0_hint=None, 
         raise ValueError("the estimates need q and clock_hz for rates in rad/s")
     return two_position(est1.rate, est2.rate, p1=p1, p2=p2, latitude=latitude,
                         sigma_w1=est1.sigma, sigma_w2=est2.sigma, az0_hint=az0_hint, scale=scale)
+
+
+def joint_sigma(azimuth, p, sigma_w, *, latitude, scale=1.0):
+    """The 1σ of the azimuth of :func:`joint_solve` at ``azimuth`` (rad) for rates of 1-sigma
+    ``sigma_w`` (rad/s) at platform angles ``p`` (rad): from its Fisher matrix in (az0, B). Two
+    positions 180° apart at east and west give eq. 6, ``hypot(s1, s2) / (2*Omega_h)``."""
+    omega_h = horizontal_earth_rate(latitude, scale=scale)
+    h = float(azimuth) + np.asarray(p, dtype=np.float64)
+    wt = 1.0 / np.asarray(sigma_w, dtype=np.float64)
+    jac = np.column_stack([-omega_h * np.sin(h), np.ones_like(h)]) * wt[:, None]
+    return float(math.sqrt(np.linalg.inv(jac.T @ jac)[0, 0]))
+
+
+def joint_solve(first, w, p, sigma_w, *, latitude, scale=1.0, iterations=8):
+    """One weighted solve over every position of a find: the fine pair's
+    :class:`TwoPositionSolution` ``first`` refined with the rates ``w`` (rad/s, 1-sigma
+    ``sigma_w``) at platform angles ``p`` (rad) of all positions, the fine pair among them.
+
+    Model: ``w_i = B + Omega_h*cos(az0 + p_i)`` with ``Omega_h`` known (the latitude), so only
+    ``az0`` and one bias ``B`` are fitted (Gauss-Newton from ``first``): every position adds
+    ``Omega_h^2 sin^2(h_i) / sigma_i^2`` to the azimuth's information, most near east and west,
+    none at north or south. With the fine pair alone this is :func:`two_position` (two equations,
+    two unknowns); the positions must share the bias, i.e. be taken with the same bias cycle.
+    Returns a :class:`TwoPositionSolution` whose ``headings`` are those of the first two
+    positions (the fine pair: give them first) and whose sigma is the weighted solve's."""
+    w = np.asarray(w, dtype=np.float64)
+    p = np.asarray(p, dtype=np.float64)
+    sw = np.asarray(sigma_w, dtype=np.float64)
+    if not (w.shape == p.shape == sw.shape) or len(w) < 2 or np.any(~(sw > 0)):
+        raise ValueError("need a rate, a platform angle and a 1-sigma > 0 for every position")
+    omega_h = horizontal_earth_rate(latitude, scale=scale)
+    az, bias = float(first.azimuth), float(first.bias)
+    wt = 1.0 / sw
+    for _ in range(iterations):
+        h = az + p
+        resid = w - (bias + omega_h * np.cos(h))
+        jac = np.column_stack([-omega_h * np.sin(h), np.ones_like(h)]) * wt[:, None]
+        step, *_ = np.linalg.lstsq(jac, resid * wt, rcond=None)
+        az, bias = az + float(step[0]), bias + float(step[1])
+        if abs(step[0]) < 1e-12:
+            break
+    az0 = wrap_2pi(az)
+    sigma = joint_sigma(az0, p, sw, latitude=latitude, scale=scale)
+    return TwoPositionSolution(azimuth=az0, headings=(wrap_2pi(az0 + p[0]), wrap_2pi(az0 + p[1])),
+                               sigma_azimuth=sigma, bias=bias,
+                               omega_h=omega_h, platform_angles=(float(p[0]), float(p[1])),
+                               sine=first.sine, clipped=first.clipped)
 
 
 @dataclass(frozen=True)

@@ -144,7 +144,8 @@ def test_find_gets_si_keywords(procs, tmp_path):
     argv = ["find", "--sim", "--latitude", "28.2", "--seed", "5", "--preset", "paper",
             "--set", "rlg.arw=2e-4", "--set", "table.turns=8", "--set", "site.note=windy",
             "--set", "board.fast=true", "-N", "48", "-M", "15", "--target-sigma", "10",
-            "--east", "90°30′", "--estimator", "optimal", "--out", str(out), "--plot", str(plot)]
+            "--east", "90°30′", "--estimator", "optimal", "--arw", "1.5e-4", "--turns", "2",
+            "--out", str(out), "--plot", str(plot)]
     assert main(argv) == 0
     (kw,) = procs.find.calls
     progress = kw.pop("progress")
@@ -156,6 +157,7 @@ def test_find_gets_si_keywords(procs, tmp_path):
         "estimator": "optimal", "samples": 48, "moving_points": 15, "dwell": None,
         "target_sigma": pytest.approx(10 * ARCSEC, rel=1e-12),
         "east_angle": pytest.approx(math.radians(90.5), abs=1e-15),
+        "arw": pytest.approx(1.5e-4 * math.pi / 180 / 60, rel=1e-12), "turns": 2,
         "out": str(out), "plot": str(plot)}
 
 
@@ -166,7 +168,7 @@ def test_other_subcommands_dispatch(procs, tmp_path, monkeypatch):
     assert main(["campaign", "--runs", "3", "--dwell", "100"]) == 0
     kw = procs.campaign.calls[0]
     assert kw["runs"] == 3 and kw["dwell"] == 100.0 and kw["device"] == "socket://127.0.0.1:9400"
-    assert kw["estimator"] == "moving" and kw["samples"] is None
+    assert kw["estimator"] == "optimal" and kw["samples"] is None
     assert main(["sweep", "--sim"]) == 0
     kw = procs.sweep.calls[0]
     assert kw["step_angle"] == pytest.approx(math.radians(1.002 / 60), rel=1e-12) and kw["count"] == 10

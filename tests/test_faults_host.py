@@ -138,7 +138,8 @@ def test_lost_rlg_signal_fails_the_find_clearly(wired, capsys):
 
 def test_rlg_lost_late_in_the_second_dwell_is_left_out_and_said(wired):
     wired(hook=rlg_lost_after(105))                  # dwell 2 is records ~68..122
-    res = procedures.find(sim=True, seed=2, east_angle=EAST)
+    # the paper's bias cycle (8 turns each way): the record counts here are its
+    res = procedures.find(sim=True, seed=2, east_angle=EAST, turns=8)
     assert res["left_out_reasons"][0] == "none"
     assert "rlg_stale" in res["left_out_reasons"][1]
     assert res["samples_used"][1] + res["samples_left_out"][1] == res["samples_used"][0]
@@ -177,7 +178,8 @@ def test_replay_of_an_interrupted_find(wired, monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(procedures, "_estimate", spy)
     wires = wired(fail_after_records=90)             # lost during the second fine dwell
     out = tmp_path / "cut.nfr"
-    assert main(["find", "--sim", "--seed", "6", "--east", "42.75", "--out", str(out)]) == 7
+    assert main(["find", "--sim", "--seed", "6", "--east", "42.75", "--turns", "8",
+                 "--out", str(out)]) == 7
     assert "fine position 1" in live and "fine position 2" not in live
     data = read_datafile(out)
     assert np.array_equal(data.records, records_in(wires[0].delivered))
@@ -186,7 +188,7 @@ def test_replay_of_an_interrupted_find(wired, monkeypatch, tmp_path, capsys):
     assert [d[0] for d in dwells] == ["fine1"]
     preset = Preset.from_dict(data.header["preset"])
     inst = procedures.Instrument.from_preset(preset)
-    again, _ = real(dwells[0][1], inst, estimator="moving", m=None,
+    again, _ = real(dwells[0][1], inst, estimator="optimal", m=None,
                     clock_hz=procedures._clock_of(data.header, preset), cycles=dwells[0][2],
                     label="fine position 1")
     assert again.rate == live["fine position 1"].rate

@@ -158,7 +158,8 @@ def test_bias_drive_fault_during_a_dwell(inject):
 def test_bias_motor_stall_is_a_mark_timeout(inject, tmp_path, capsys):
     made = inject(in_dwell(20), lambda b: b.stall_table())
     out = tmp_path / "stall.nfr"
-    assert main(["find", "--sim", "--seed", "5", "--east", "42.75", "--out", str(out)]) == 8
+    assert main(["find", "--sim", "--seed", "5", "--east", "42.75", "--turns", "8",
+                 "--out", str(out)]) == 8
     err = capsys.readouterr().err
     assert "BIAS_FAULT" in err
     dev = made[0]

@@ -293,15 +293,17 @@ def test_ctrl_c_keeps_data_and_stops_motors(wired, monkeypatch, tmp_path, capsys
 def test_target_sigma_stops_at_whole_cycles_with_eq6_sigma(tmp_path):
     out = tmp_path / "target.nfr"
     target = 60 * ARCSEC
+    preset = sim.twin.build_setup("paper").preset
+    # a calibrated ARW (--arw) and no lock-in: the noise model is then eq. 7's exactly
     res = procedures.find(sim=True, seed=2, estimator="ordinary", east_angle=math.radians(42.75),
-                          target_sigma=target, out=str(out))
+                          target_sigma=target, out=str(out), arw=preset.rlg.arw,
+                          settings={"rlg.lock_in": "0"})
     full = procedures._cycles(48, procedures.Instrument.from_preset(
         sim.twin.build_setup("paper").preset))
     assert max(res["cycles_per_position"]) < full
     assert res["azimuth_sigma"] <= target * 1.02
-    # eq. 7 per position (random walk from the preset's ARW, whole-count quantization
+    # eq. 7 per position (random walk from the calibrated ARW, whole-count quantization
     # Q = sqrt(2/12) counts) and eq. 6: an independent formula for the ordinary average
-    preset = sim.twin.build_setup("paper").preset
     q, arw = preset.rlg.pulse_equivalent, preset.rlg.arw
     sg = [sigma_gyro(bias=0.0, random_walk=arw, quantization=math.sqrt(2 / 12) * q, t=t)
           for t in res["position_duration"]]
@@ -314,10 +316,12 @@ def test_target_sigma_stops_at_whole_cycles_with_eq6_sigma(tmp_path):
 
 
 def test_unreachable_target_uses_full_dwells():
-    res = procedures.find(sim=True, seed=2, east_angle=math.radians(42.75),
+    res = procedures.find(sim=True, seed=2, east_angle=math.radians(42.75), samples=12,
                           target_sigma=0.1 * ARCSEC)
-    assert res["cycles_per_position"] == [3, 3]
-    assert res["samples_used"] == [54, 54]
+    # 12 revolutions at the find's bias cycle (one turn each way: 2 revolutions and 2 reversals)
+    assert res["bias_turns"] == 1
+    assert res["cycles_per_position"] == [6, 6]
+    assert res["samples_used"] == [24, 24]
 
 
 # --- plots -----------------------------------------------------------------------------------

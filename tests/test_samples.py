@@ -253,7 +253,9 @@ def test_dwell_records_and_platform_angle():
         dwell_records(np.delete(rec, 4), first_seq=2**32 - 3, n=10)
     cpr = 2**21
     rec["plat_pos"] = cpr // 4 + np.array([0, 1, -1] * 6 + [0])[:len(rec)]
-    assert platform_angle(rec, plat_cpr=cpr) == pytest.approx(np.pi / 2, abs=1e-6)
-    rec["plat_pos"] = np.where(np.arange(len(rec)) % 2, -1, 0)    # across the zero: near 2*pi
+    # count c is the angle between the encoder's edges c and c + 1: its middle, c + 1/2
+    half = np.pi / cpr
+    assert platform_angle(rec, plat_cpr=cpr) == pytest.approx(np.pi / 2 + half, abs=1e-9)
+    rec["plat_pos"] = np.where(np.arange(len(rec)) % 2, -2, 0)    # across the zero: near 2*pi
     ang = platform_angle(samples_from_records(rec, bias_cpr=CPR), plat_cpr=cpr)
-    assert ang == pytest.approx(2 * np.pi - np.pi * 2 / cpr * 9 / 19, abs=1e-9)
+    assert ang == pytest.approx(2 * np.pi - np.pi * 2 / cpr * 18 / 19 + half, abs=1e-9)

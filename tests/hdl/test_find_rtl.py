@@ -5,7 +5,7 @@ board wired to the instrument emulator, with the RLG input rate from the twin's 
 Checks: (a) the azimuth the host computes is within 4 sigma of the truth, sigma from eqs. 6-7
 with the scenario's random walk and count quantization (find_rtl_check.reference_sigma; the
 host's own sigma must agree with it within the moving average's gain), and the coarse find
-lands within 0.5 degree; (b) the board model (:class:`sim.instrument_model.InstrumentModel`)
+(two positions, the gyro's bias taken as 0: host.coarse) lands within 2 degrees; (b) the board model (:class:`sim.instrument_model.InstrumentModel`)
 replaying the logged inputs gives the RTL's records field for field, and the host received
 exactly the records the board sent; the bias drive and platform steps match too.
 """
@@ -46,7 +46,8 @@ def test_find_azimuth_within_sigma(find_log, checked):
     # than its trapezoidal weights' 10 % on that part (find_rtl_check's doc)
     assert 0.4 * s["sigma"] < s["sigma_host"] < 1.1 * s["sigma"], s
     coarse_err = (res["coarse_azimuth"] - P.TRUE_AZIMUTH + math.pi) % (2 * math.pi) - math.pi
-    assert abs(coarse_err) < math.radians(0.5), math.degrees(coarse_err)
+    # the coarse find neglects the bias: B/Omega_h = 150/20000 rad = 0.43° here, plus noise
+    assert abs(coarse_err) < math.radians(2.0), math.degrees(coarse_err)
     # every fine sample with the platform still was used: no loss, no flags
     assert res["samples_left_out"] == [0, 0], res["left_out_reasons"]
     assert res["link"]["records_missing"] == 0 and res["link"]["crc_errors"] == 0
@@ -62,7 +63,7 @@ def test_find_records_match_model(find_log, checked):
     assert len(rtl) >= 60, len(rtl)
     assert sum(r["bias_delta"] == 0 and not r["first"] for r in rtl) >= 10
     assert any(r["plat_moving"] for r in rtl)
-    assert len({r["plat_pos"] for r in rtl if not r["plat_moving"]}) >= 6   # 4 coarse + 2 fine
+    assert len({r["plat_pos"] for r in rtl if not r["plat_moving"]}) >= 4   # 2 coarse + 2 fine
     # the host received every record the board sent until it stopped reading
     assert len(c["host"]) >= len(rtl) - 3
     assert c["drive_ok"] and c["steps_ok"] and c["steps"] > 1000
