@@ -63,6 +63,8 @@ class NoiseModel:
     #: passes through the lock-in band, counts^2 (the Adler equation's crossing error: a step
     #: of the cumulative angle, so an increment noise of that sample alone)
     rev_var: float = 0.0
+    #: degrees of freedom the random walk was measured with (None: given, e.g. calibrated)
+    dof: int | None = None
 
     @classmethod
     def from_arw(cls, arw, *, q, clock_hz, white_var=QUANTIZATION_VAR, rev_var=0.0):

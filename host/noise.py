@@ -19,13 +19,14 @@ Both are pooled over the dwells given (each dwell has its own K and rate). With 
 (``arw``, rad/sqrt(s), e.g. from ``nf-host allan``) the random walk is taken from it instead.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .estimators import NoiseModel, QUANTIZATION_VAR
 
-__all__ = ["ResidualStats", "residual_stats", "pooled_noise", "interpolation_var"]
+__all__ = ["ResidualStats", "residual_stats", "pooled_noise", "interpolation_var", "upper_factor"]
 
 #: Fewest degrees of freedom (full revolutions less two per dwell, over all dwells) the random
 #: walk is estimated from.
@@ -90,6 +91,7 @@ def pooled_noise(stats, *, interpolated, arw=None, q=None, clock_hz=None):
     stats = [x for x in stats if x is not None]
     white = (float(np.mean([x.white for x in stats])) if stats else None) if interpolated \
         else QUANTIZATION_VAR
+    dof = None
     if arw:
         rw = float((arw / q) ** 2 / clock_hz)
     else:
@@ -111,4 +113,29 @@ def pooled_noise(stats, *, interpolated, arw=None, q=None, clock_hz=None):
         wv = float(np.mean([x.white for x in stats]))
         expected = n_rev * 2.0 * wv + rw * sum(x.sum_d_rev for x in stats)
         rev = max(0.0, (sum(x.ss_rev for x in stats) - expected) / n_rev)
-    return NoiseModel(white_var=float(white), rw_var=rw, rev_var=rev)
+    return NoiseModel(white_var=float(white), rw_var=rw, rev_var=rev, dof=dof)
+
+
+#: ``--target-sigma``'s confidence that the 1σ is not larger than it says: the normal
+#: quantile of :func:`upper_factor` (0.5: one-sided 69 %; on the twin, 1 overshoots a 16″ target
+#: to 14″ and 0 stops on low estimates, the rms 1.2 times the reported 1σ).
+TARGET_CONFIDENCE_Z = 0.5
+
+
+def upper_factor(dof, z=None):
+    """How much larger than its estimate a 1σ measured with ``dof`` degrees of freedom may be,
+    at the confidence of ``z`` (default :data:`TARGET_CONFIDENCE_Z`): ``sqrt(dof / chi2_p(dof))``
+    with p the normal tail beyond z (Wilson-Hilferty); 1 for a
+    calibrated noise (``dof`` None). ``--target-sigma`` ends a dwell only when the 1σ times this
+    is at the target, so that a dwell does not stop on a noise estimate that came out low by
+    chance (a selection that makes the reported 1σ too small: on the twin, a 16″ target
+    stopped after two cycles at a true 30″)."""
+    if dof is None:
+        return 1.0
+    if dof < 1:
+        return math.inf
+    z = TARGET_CONFIDENCE_Z if z is None else z
+    h = 2.0 / (9.0 * dof)
+    base = 1.0 - h - z * math.sqrt(h)
+    q = dof * base ** 3 if base > 0 else 0.0
+    return math.sqrt(dof / q) if q > 0 else math.inf

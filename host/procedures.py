@@ -27,7 +27,7 @@ from .solvers import two_position, joint_solve, joint_sigma, horizontal_earth_ra
 from .coarse import FIND_TURNS, coarse_find, fine_samples_for_budget, nearer_of_east_west
 from .session import Instrument, Session, open_session, _check_latitude
 from .dwell import MIN_SAMPLES, _samples, _apply, _estimate, _cycles, _dwell, estimate_dwells
-from .noise import residual_stats
+from .noise import residual_stats, upper_factor
 
 __all__ = ["Instrument", "find", "campaign", "sweep", "record", "replay", "status", "allan", "load",
            "Session", "open_session"]
@@ -65,6 +65,7 @@ class _LiveSigma:
         self.az0 = az0
         self.p1 = (math.pi / 2 - az0) % _TWO_PI if p1 is None else p1
         self.extra = list(extra)
+        self.upper = 1.0        # upper_factor of the last σ's noise estimate
 
     def first_done(self, e, samples):
         self.sigma1, self.k, self.position = e.sigma, e.k, 2
@@ -86,6 +87,7 @@ class _LiveSigma:
             return None
         if e.sigma is None or e.used < 2 or other is None:
             return None
+        self.upper = upper_factor(e.noise.dof if e.noise is not None else None)
         if not self.extra:
             return math.hypot(e.sigma, other) / (2 * self.omega_h)
         p = [a for a, _ in self.extra] + [self.p1, self.p1 + math.pi]
@@ -104,7 +106,8 @@ class _LiveSigma:
         if self.target is not None:
             label += f" (target {self.target / ARCSEC:.1f}″)"
         _step(self.progress, still, self.total, label)
-        return bool(whole and self.target is not None and sig is not None and sig <= self.target)
+        return bool(whole and self.target is not None and sig is not None
+                    and sig * self.upper <= self.target)
 
 
 def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=None,

@@ -119,3 +119,40 @@ def test_sigma_matches_the_scatter_off_east():
     ratio = math.sqrt(np.mean(sigmas ** 2)) / rms
     assert 0.7 < ratio < 1.4, (ratio, rms / ARCSEC)
     assert abs(errs.mean()) < 3 * errs.std(ddof=1) / math.sqrt(len(errs))
+
+
+def test_joint_solve_is_two_position_for_the_pair_and_uses_more_positions():
+    """Exact rates: with the fine pair alone the weighted solve is eq. 3's exact answer; with
+    coarse positions added it stays there, and its 1σ is the pair's eq. 6 or smaller."""
+    from host.solvers import two_position, joint_solve, horizontal_earth_rate
+    lat = math.radians(28.2)
+    om = horizontal_earth_rate(lat)
+    az, bias = math.radians(123.4), 2e-7
+    p = np.array([math.radians(-33.4 + 0.7), math.radians(146.6 + 0.7), 0.3, 0.3 + math.pi / 2])
+    w = bias + om * np.cos(az + p)
+    sw = np.array([1e-9, 1e-9, 3e-9, 3e-9])
+    pair = two_position(w[0], w[1], p1=p[0], p2=p[1], latitude=lat, sigma_w1=sw[0],
+                        sigma_w2=sw[1], az0_hint=az)
+    assert pair.azimuth == pytest.approx(az, abs=1e-12)
+    both = joint_solve(pair, w[:2], p[:2], sw[:2], latitude=lat)
+    assert both.azimuth == pytest.approx(az, abs=1e-12)
+    assert both.sigma_azimuth == pytest.approx(pair.sigma_azimuth, rel=1e-9)
+    more = joint_solve(pair, w, p, sw, latitude=lat)
+    assert more.azimuth == pytest.approx(az, abs=1e-12) and more.bias == pytest.approx(bias)
+    assert more.sigma_azimuth < pair.sigma_azimuth
+
+
+def test_coarse_azimuth_exact_without_bias():
+    from host.coarse import coarse_azimuth, nearer_of_east_west
+    from host.solvers import horizontal_earth_rate
+    lat = math.radians(28.2)
+    om = horizontal_earth_rate(lat)
+    for az in np.radians([0.0, 47.25, 181.0, 300.0]):
+        p = [0.4, 0.4 + math.pi / 2]
+        w = [om * math.cos(az + a) for a in p]
+        assert coarse_azimuth(w, p, latitude=lat) == pytest.approx(az % (2 * math.pi), abs=1e-12)
+    # east of a platform zero at 47.25° is at platform angle 42.75°, west at 222.75°
+    assert nearer_of_east_west(math.radians(47.25), math.radians(10)) == pytest.approx(
+        math.radians(42.75))
+    assert nearer_of_east_west(math.radians(47.25), math.radians(200)) == pytest.approx(
+        math.radians(222.75))

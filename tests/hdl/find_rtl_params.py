@@ -100,8 +100,12 @@ class ScaledPhysics:
     @staticmethod
     def heading(plat_pos):
         """Heading of the sensitive axis (rad) at emulator platform-encoder position
-        ``plat_pos`` (the core's homed count: the index is at 0)."""
-        return TRUE_AZIMUTH + 2 * math.pi * (plat_pos - EMU_PARAMS.plat_index_pos) / PLAT_CPR
+        ``plat_pos`` (the core's homed count: the index is at 0). Count ``c`` is the angle
+        between the encoder's edges ``c`` and ``c + 1``, edge 0 the index, which
+        ``TRUE_AZIMUTH`` is the azimuth of; the emulated platform, which moves a count per
+        step, stands in the middle of that interval (as the host takes it:
+        host.samples.ENCODER_CENTRE)."""
+        return TRUE_AZIMUTH + 2 * math.pi * (plat_pos - EMU_PARAMS.plat_index_pos + 0.5) / PLAT_CPR
 
     def step(self, plat_pos):
         """The per-tick rate ``r`` (2^-64 count per tick) for the next physics step."""

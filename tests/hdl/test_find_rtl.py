@@ -66,4 +66,5 @@ def test_find_records_match_model(find_log, checked):
     assert len({r["plat_pos"] for r in rtl if not r["plat_moving"]}) >= 4   # 2 coarse + 2 fine
     # the host received every record the board sent until it stopped reading
     assert len(c["host"]) >= len(rtl) - 3
-    assert c["drive_ok"] and c["steps_ok"] and c["steps"] > 1000
+    # a 90° coarse move, the move to east or west, the 180° move: over 768 steps at 1024 per turn
+    assert c["drive_ok"] and c["steps_ok"] and c["steps"] > 700
