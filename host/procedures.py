@@ -87,6 +87,8 @@ class _LiveSigma:
             return None
         if e.sigma is None or e.used < 2 or other is None:
             return None
+        if e.noise is None or (e.noise.dof is None and not self.s.inst.arw):
+            return None     # too few samples yet to measure the noise
         self.upper = upper_factor(e.noise.dof if e.noise is not None else None)
         if not self.extra:
             return math.hypot(e.sigma, other) / (2 * self.omega_h)
@@ -192,7 +194,7 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycl
         "rates": [e.rate for e in ests],
         "gyro_bias": sol.bias,
         "latitude": session.latitude,
-        "bias_turns": session.inst.turns,
+        "turns_each_way": session.inst.turns,
         "noise": _noise_summary(ests[0], session.inst, clock),
     }
     if cycles is not None:
@@ -220,13 +222,14 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycl
 
 
 def _noise_summary(e, inst, clock_hz):
-    """Where the 1σ comes from: the noise model's angle random walk (rad/sqrt(s)) and the 1σ
-    of a reversal's lock-in step (rad), measured on the find's dwells or calibrated (``--arw``)."""
+    """Where the 1σ comes from: the noise model's angle random walk (°/√h) and the 1σ of a
+    reversal's lock-in step (RLG counts), measured on the find's dwells or calibrated (``--arw``)."""
     n = e.noise
     out = {"source": "calibration (--arw)" if inst.arw else "measured on the find's dwells"}
     if n is not None and clock_hz:
-        out["random_walk"] = n.random_walk(q=inst.q, clock_hz=clock_hz)
-        out["reversal_step"] = math.sqrt(n.rev_var) * inst.q
+        out["random_walk_deg_per_sqrt_h"] = math.degrees(n.random_walk(q=inst.q,
+                                                                       clock_hz=clock_hz)) * 60
+        out["reversal_step_counts"] = math.sqrt(n.rev_var)   # 1σ, RLG counts
     return out
 
 

@@ -319,7 +319,7 @@ def test_unreachable_target_uses_full_dwells():
     res = procedures.find(sim=True, seed=2, east_angle=math.radians(42.75), samples=12,
                           target_sigma=0.1 * ARCSEC)
     # 12 revolutions at the find's bias cycle (one turn each way: 2 revolutions and 2 reversals)
-    assert res["bias_turns"] == 1
+    assert res["turns_each_way"] == 1
     assert res["cycles_per_position"] == [6, 6]
     assert res["samples_used"] == [24, 24]
 
