@@ -122,17 +122,24 @@ def pooled_noise(stats, *, interpolated, arw=None, q=None, clock_hz=None):
 TARGET_CONFIDENCE_Z = 0.5
 
 
+#: Fewest degrees of freedom of a measured noise that may end a dwell under --target-sigma:
+#: below it the estimate is too loose to stop on (on the twin, a dwell 1 ended after 3 cycles
+#: on a low estimate could not be made up by dwell 2: 1σ 20-25″ for a 16″ target).
+MIN_STOP_DOF = 12
+
+
 def upper_factor(dof, z=None):
     """How much larger than its estimate a 1σ measured with ``dof`` degrees of freedom may be,
     at the confidence of ``z`` (default :data:`TARGET_CONFIDENCE_Z`): ``sqrt(dof / chi2_p(dof))``
     with p the normal tail beyond z (Wilson-Hilferty); 1 for a
-    calibrated noise (``dof`` None). ``--target-sigma`` ends a dwell only when the 1σ times this
+    calibrated noise (``dof`` None); infinite below :data:`MIN_STOP_DOF`. ``--target-sigma``
+    ends a dwell only when the 1σ times this
     is at the target, so that a dwell does not stop on a noise estimate that came out low by
     chance (a selection that makes the reported 1σ too small: on the twin, a 16″ target
     stopped after two cycles at a true 30″)."""
     if dof is None:
         return 1.0
-    if dof < 1:
+    if dof < MIN_STOP_DOF:
         return math.inf
     z = TARGET_CONFIDENCE_Z if z is None else z
     h = 2.0 / (9.0 * dof)
