@@ -54,7 +54,7 @@ def _fig3(a):
     out.append("| runs with \\|error\\| > 16″, all runs | | "
                + " | ".join(f"{100 * f['all'][n]['over_16']:.0f} %" for n in ESTIMATOR_NAMES)
                + " |")
-    out.append("| σ the estimator reports (ARW noise model) | | "
+    out.append("| σ the estimator reports (its noise model, measured on the dwells) | | "
                + " | ".join(f"{f['sigma_model'][n]:.1f}\"" for n in ESTIMATOR_NAMES) + " |")
     e = f["eq8"]
     out += ["", f"Paper: moving average {a['paper']['moving_200s']}; ordinary average "
@@ -254,7 +254,7 @@ def _diag(a):
 def markdown(r):
     a = r["analysis"]
     lines = ["# North finder — benchmark report", "", "Regenerate with `make bench` "
-             "(docs/bench.md). Numbers in report.json; figures fig3–5.png beside this file.", ""]
+             "(docs/bench.md). Numbers in report.json; figures fig3–5.png and heading.png beside this file.", ""]
     lines += _machine(r) + [""]
     lines += _fig3(a) + _fig4(a) + _fig5(a) + _diag(a) + _headline(a) + _rtl_find(r) + _gateware(r) + _speed(r)
     lines += _targets(a)
