@@ -276,7 +276,7 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
         az0 = c.azimuth
         here = session.platform_angle()
         p1 = nearer_of_east_west(az0, here)
-        if samples is None:
+        if samples is None and inst.turns == FIND_TURNS:     # the paper's cycle: its 48
             samples = fine_samples_for_budget(
                 session, coarse=c, elapsed=b.board_time() - t0,
                 move_to_east=(p1 - here + math.pi) % _TWO_PI - math.pi)
