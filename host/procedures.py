@@ -233,23 +233,28 @@ def _noise_summary(e, inst, clock_hz):
     return out
 
 
-def _final_solve(session, sol, fine, coarse, *, estimator, moving_points, az0):
+def _final_solve(inst, *, latitude, clock_hz, fine, coarse, estimator, moving_points, az0):
     """The fine pair's rates and, after a coarse find, one weighted solve over every position
-    (:func:`host.solvers.joint_solve`), with one noise model pooled over all dwells."""
-    dwells = list(fine) + (list(zip(coarse.dwells, coarse.cycles)) if coarse else [])
+    (:func:`host.solvers.joint_solve`), with one noise model pooled over all dwells. ``fine``,
+    ``coarse``: ``[(records, cycles)]`` of the fine pair and of the coarse positions; ``az0``:
+    the azimuth the find steered by (the branch; None: position 1 at east). Returns
+    ``(solution, fine estimates, fine platform angles, fine samples, coarse estimates)``."""
+    dwells = list(fine) + list(coarse)
     labels = ["fine position 1", "fine position 2"] + [
         f"coarse position {i + 1}" for i in range(len(dwells) - 2)]
-    pairs = estimate_dwells(dwells, session.inst, estimator=estimator, m=moving_points,
-                            clock_hz=session.clock_hz, labels=labels)
+    pairs = estimate_dwells(dwells, inst, estimator=estimator, m=moving_points,
+                            clock_hz=clock_hz, labels=labels)
     ests = [e for e, _ in pairs]
-    angles = [platform_angle(s, plat_cpr=session.inst.plat_cpr) for _, s in pairs]
+    angles = [platform_angle(s, plat_cpr=inst.plat_cpr) for _, s in pairs]
+    if az0 is None:
+        az0 = (math.pi / 2 - angles[0]) % _TWO_PI
     sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
-                       latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
+                       latitude=latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
                        az0_hint=az0)
     if len(ests) > 2:
         sol = joint_solve(sol, [e.rate for e in ests], angles, [e.sigma for e in ests],
-                          latitude=session.latitude)
-    return sol, ests[:2], angles[:2], ests[2:]
+                          latitude=latitude)
+    return sol, ests[:2], angles[:2], [s for _, s in pairs[:2]], ests[2:]
 
 
 def _run_find(session, *, estimator, samples, moving_points, east_angle, progress, coarse=True,
@@ -286,8 +291,10 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
     sol, ests, angles = fine_find(session, az0=az0, estimator=estimator, samples=samples,
                                   moving_points=moving_points, p1=p1, progress=progress,
                                   target_sigma=target_sigma, coarse=c)
-    sol, ests, angles, coarse_ests = _final_solve(
-        session, sol, zip(session.last_dwells, session.last_cycles), c, estimator=estimator,
+    sol, ests, angles, _, coarse_ests = _final_solve(
+        inst, latitude=session.latitude, clock_hz=session.clock_hz,
+        fine=zip(session.last_dwells, session.last_cycles),
+        coarse=zip(c.dwells, c.cycles) if c is not None else (), estimator=estimator,
         moving_points=moving_points, az0=az0)
     return _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
                    cycles=session.last_cycles, live=session.live, coarse_estimates=coarse_ests)
@@ -516,27 +523,16 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
         if base not in seen:
             seen.add(base)
             coarse.insert(0, d)
-    pairs = estimate_dwells([(recs, cyc) for _, recs, cyc in fine], inst, estimator=estimator,
-                            m=moving_points, clock_hz=clock,
-                            labels=["fine position 1", "fine position 2"])
-    ests = [e for e, _ in pairs]
-    smps = [s for _, s in pairs]
-    angles = [platform_angle(s, plat_cpr=inst.plat_cpr) for s in smps]
     session = Session(None, inst, latitude=lat,
                       truth=(header.get("metadata") or {}).get("truth"))
     # the branch: the azimuth the find steered by (position 1 may be west), else east first
     plan = [ev for ev in events[:events.index(fine_start)]
             if ev.get("type") == "fine_find"] if fine_start is not None else []
-    az_hint = plan[-1]["azimuth"] if plan and plan[-1].get("azimuth") is not None \
-        else (math.pi / 2 - angles[0]) % _TWO_PI
-    sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1], latitude=lat,
-                       sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma, az0_hint=az_hint)
-    c = None
-    if coarse:
-        c = _ReplayCoarse([recs for _, recs, _ in coarse], [cyc for _, _, cyc in coarse])
-    sol, ests, angles, coarse_ests = _final_solve(
-        _ReplaySession(inst, lat, clock), sol, [(recs, cyc) for _, recs, cyc in fine], c,
-        estimator=estimator, moving_points=moving_points, az0=az_hint)
+    az_hint = plan[-1].get("azimuth") if plan else None
+    sol, ests, angles, smps, _ = _final_solve(
+        inst, latitude=lat, clock_hz=clock, fine=[(recs, cyc) for _, recs, cyc in fine],
+        coarse=[(recs, cyc) for _, recs, cyc in coarse], estimator=estimator,
+        moving_points=moving_points, az0=az_hint)
     res = _result(sol, ests, angles, session, cycles=[c_ for _, _, c_ in fine])
     res["position_duration"] = [e.duration / clock for e in ests]
     if plot is not None:
@@ -544,20 +540,6 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
         plot_live_sigma(plot, _replay_trace(smps, ests, inst, estimator, moving_points, clock, lat),
                         result=res)
     return res
-
-
-class _ReplaySession:
-    """What :func:`_final_solve` needs of a session, for a replay."""
-
-    def __init__(self, inst, latitude, clock_hz):
-        self.inst, self.latitude, self.clock_hz = inst, latitude, clock_hz
-
-
-class _ReplayCoarse:
-    """A file's coarse dwells, for :func:`_final_solve`."""
-
-    def __init__(self, dwells, cycles):
-        self.dwells, self.cycles = dwells, cycles
 
 
 def _replay_trace(smps, ests, inst, estimator, m, clock, lat):
