@@ -8,7 +8,9 @@ for every other estimator on the same dwells):
   platform's zero at a random true azimuth over the circle;
 * ``"offset"``: the fine find alone (``--east``) with position 1 at a random offset within ±1° of
   the true east, i.e. a user who knows east to a degree;
-* ``"target"``: whole finds with ``--target-sigma 16`` at random azimuths (time to 16″).
+* ``"target"``: whole finds with ``--target-sigma 16`` at random azimuths (time to 16″);
+* ``"long"``: whole finds of about 400 s (``--dwell`` :data:`LONG_DWELL` s per fine position) at
+  random azimuths: σ(400 s).
 
 Per experiment and estimator: rms and mean error, mean reported 1σ and its ratio to the rms,
 the total find time (first command to the azimuth, board time), and the ARW limit for the
@@ -29,15 +31,19 @@ from .stats import rms
 
 __all__ = ["KINDS", "plan", "run_one", "run_all", "analyse", "TARGET_SIGMA_ARCSEC"]
 
-KINDS = ("whole", "offset", "target")
+KINDS = ("whole", "offset", "target", "long")
 TARGET_SIGMA_ARCSEC = 16.0
 #: Finds of each kind: the full bench and ``--quick``.
 RUNS_FULL = 200
 RUNS_QUICK = 4
+#: Fine dwell of the "long" finds, s per position (coarse find and moves on top: about 400 s),
+#: and their share of the runs of the other kinds.
+LONG_DWELL = 184.0
+LONG_SHARE = 0.5
 #: Issue 14's targets: rms over the ARW limit, total time of a whole find (s), median total
 #: time (s) and rms (arc-seconds) of the 16" finds, the band of sigma/rms.
 TARGETS = {"over_limit": 1.1, "whole_time": 210.0, "target_time": 120.0, "target_rms": 17.0,
-           "ratio": (0.85, 1.15)}
+           "ratio": (0.85, 1.15), "long_rms": 7.5}
 
 
 def plan(*, runs, seed=50_000):
@@ -46,7 +52,7 @@ def plan(*, runs, seed=50_000):
     rng = np.random.default_rng(seed)
     tasks = []
     for k, kind in enumerate(KINDS):
-        for i in range(runs):
+        for i in range(max(1, round(runs * LONG_SHARE)) if kind == "long" else runs):
             tasks.append((kind, {"seed": seed + 1000 * k + i,
                                  "azimuth_deg": float(rng.uniform(0.0, 360.0)),
                                  "offset_deg": float(rng.uniform(-1.0, 1.0))}))
@@ -67,6 +73,8 @@ def run_one(kind, *, seed, azimuth_deg, offset_deg):
         kw["east_angle"] = math.radians(true_east + offset_deg)
     if kind == "target":
         kw["target_sigma"] = TARGET_SIGMA_ARCSEC * ARCSEC
+    if kind == "long":
+        kw["dwell"] = LONG_DWELL
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "find.nfr")
         res = find(sim=True, seed=seed, settings=settings, out=path, **kw)
@@ -153,6 +161,11 @@ def targets(a, *, name="optimal"):
                     "unit": "s", "met": g["find_time_median"] <= TARGETS["target_time"]})
         out.append({"name": "--target-sigma 16: rms", "value": g["estimators"][name]["rms"],
                     "unit": "″", "met": g["estimators"][name]["rms"] <= TARGETS["target_rms"]})
+    lg = a.get("long")
+    if lg:
+        out.append({"name": f"σ({lg['find_time_median']:.0f} s): rms of the ~400-s finds",
+                    "value": lg["estimators"][name]["rms"], "unit": "″",
+                    "met": lg["estimators"][name]["rms"] <= TARGETS["long_rms"]})
     for kind, v in a.items():
         e = v["estimators"][name]
         out.append({"name": f"{kind}: σ / rms", "value": e["ratio"], "unit": "",
@@ -168,10 +181,11 @@ def markdown(a, *, figure="heading.png"):
              "Finds where a user stands, through `host.procedures.find` on fresh twins (module doc "
              "of `bench/heading.py`): **whole** finds (coarse included, default budget) at random "
              "true azimuths, **offset** fine finds (`--east`) with position 1 within ±1° of the "
-             "true east, **target** whole finds with `--target-sigma 16`. The default estimator "
+             "true east, **target** whole finds with `--target-sigma 16`, **long** whole finds of about 400 s (`--dwell 184`). The default estimator "
              "(`optimal`) runs the find; the others are its data file replayed "
-             "(`host.procedures.replay`) on the same dwells, at the find's 1-turn bias cycle "
-             "(the paper's method at its own 8-turn cycle is section 1). Times are board time from "
+             "(`host.procedures.replay`) on the same dwells, at the find's bias cycles (1 turn "
+             "each way for the coarse dwells, 4 for the fine ones; the paper's method at its own "
+             "8-turn cycle is section 1). Times are board time from "
              "the first command to the azimuth. The limit is the ARW alone at the fine dwells' "
              "sampling time (eq. 8 without quantization).", ""]
     for kind, v in a.items():
@@ -211,8 +225,10 @@ def plot(results, path):
         a.set_ylabel("azimuth error (″)")
         a.set_title(f"{kind} finds")
         a.legend()
-    for kind, mk in (("whole", "o"), ("offset", "s"), ("target", "^")):
+    for kind, mk in (("whole", "o"), ("offset", "s"), ("target", "^"), ("long", "d")):
         rs = [r for r in results if r["kind"] == kind]
+        if not rs:
+            continue
         ax[2].plot([r["find_time"] for r in rs],
                    [r["estimators"][name]["sigma"] / ARCSEC for r in rs], mk, ms=3, label=kind)
     ax[2].set_xlabel("total find time (s)")

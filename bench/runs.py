@@ -22,7 +22,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from host import estimators as est
-from host.procedures import open_session, fine_find, compare_estimators, _cycles, _estimate
+from host.procedures import open_session, fine_find, compare_estimators, _estimate
 from host.solvers import two_position
 
 __all__ = ["ESTIMATOR_NAMES", "fine_find_run", "sweep_run", "run_tasks", "find_time_of_samples",
@@ -59,13 +59,13 @@ def _start(session):
     session.wait_records(3)
 
 
-def _per_estimator(session, dwells, angles, *, truth, cycles):
+def _per_estimator(session, dwells, angles, *, truth):
     """Azimuth error, heading of position 1 and both sigmas of every estimator (rad)."""
     inst, clock = session.inst, session.clock_hz
-    az = compare_estimators(session, dwells, angles, az0=truth, cycles=cycles)
+    az = compare_estimators(session, dwells, angles, az0=truth)
     out, meta = {}, {}
     for name in ESTIMATOR_NAMES:
-        pair = [_estimate(r, inst, estimator=name, m=None, clock_hz=clock, cycles=cycles)
+        pair = [_estimate(r, inst, estimator=name, m=None, clock_hz=clock)
                 for r in dwells]
         ests = [p[0] for p in pair]
         fn = est.ESTIMATORS[name]
@@ -105,8 +105,7 @@ def fine_find_run(seed, *, samples=48, settings=None, offset=0.0):
         b0 = s.board.board_time()
         _, _, angles = fine_find(s, az0=truth, estimator="moving", samples=samples, p1=p1)
         board = s.board.board_time() - b0
-        per, meta = _per_estimator(s, s.last_dwells, angles, truth=truth,
-                                   cycles=_cycles(samples, s.inst))
+        per, meta = _per_estimator(s, s.last_dwells, angles, truth=truth)
     finally:
         s.board.close()
     return {"seed": int(seed), "samples": int(samples), "settings": dict(settings or {}),
@@ -128,12 +127,11 @@ def sweep_run(seed, *, count, step, start, first=0, samples=48, settings=None):
         truth = s.truth["true_azimuth"]
         p_east = (math.pi / 2 - truth) % _TWO_PI
         b0 = s.board.board_time()
-        cycles = _cycles(samples, s.inst)
         for i in range(first, first + count):
             off = start + i * step
             _, _, angles = fine_find(s, az0=truth, estimator="moving", samples=samples,
                                      p1=p_east + off)
-            per, _ = _per_estimator(s, s.last_dwells, angles, truth=truth, cycles=cycles)
+            per, _ = _per_estimator(s, s.last_dwells, angles, truth=truth)
             xs.append(i)
             ideal.append(off)
             actual.append(_wrap_pi(truth + angles[0] - math.pi / 2))

@@ -1,8 +1,10 @@
-"""One dwell of the find: receiving its records in whole bias cycles from the first still sample,
-filling lost records so the cycles stay aligned, and the rate of a position from any estimator
-with the noise model that fits it (whole counts or interpolated mark angles)."""
+"""One dwell of the find: receiving its records from the first still sample (in whole bias
+cycles, or for the optimal estimator to any full revolution), filling lost records so the cycles
+stay aligned, and the rate of a position from any estimator with the noise model that fits it
+(whole counts or interpolated mark angles)."""
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -11,10 +13,34 @@ from .errors import FindFailed
 from .noise import residual_stats, pooled_noise
 from .samples import samples_from_records, select_dwell, cycle_length, calibrate_k, Reason
 
-__all__ = ["MIN_SAMPLES", "estimate_dwells"]
+__all__ = ["MIN_SAMPLES", "Dwell", "estimate_dwells", "whole_cycles_for"]
 
 #: Fewest good samples a position's rate is computed from.
 MIN_SAMPLES = 4
+
+
+@dataclass(frozen=True)
+class Dwell:
+    """One still dwell as received: its records, the samples it spans from its start (the first
+    still sample after the last irregular half cycle; None: as many whole bias cycles as the
+    records hold) and the bias table's revolutions each way while it ran."""
+    records: np.ndarray
+    length: int | None
+    turns: int
+
+    @property
+    def cycles(self):
+        """Bias cycles the dwell spans (a fraction when it ended between cycles)."""
+        if self.length is None:
+            return None
+        c = self.length / cycle_length(self.turns)
+        return int(c) if c == int(c) else round(c, 2)
+
+
+def whole_cycles_for(estimator):
+    """Whether ``estimator``'s dwells must span whole bias cycles: all but the optimal one,
+    which fits the direction term K and may end at any full revolution."""
+    return estimator != "optimal"
 
 
 def _fill_gaps(records, *, period):
@@ -122,13 +148,15 @@ def _apply(samples, inst, *, estimator, m, clock_hz, k, pool=()):
     return est.ESTIMATORS[estimator](samples, k=k, q=inst.q, clock_hz=clock_hz, noise=noise, **kw)
 
 
-def _select(records, inst, *, cycles, label):
-    """The samples of one dwell's records: whole bias cycles from the first still sample."""
+def _select(dwell, inst, *, label):
+    """The samples of one :class:`Dwell`: its ``length`` samples (or whole bias cycles) from
+    where it may begin (:func:`_dwell_start`)."""
     samples = None
+    inst = dataclasses.replace(inst, turns=dwell.turns)
     try:
-        samples = _samples(records, inst)
-        return select_dwell(samples, turns=inst.turns,
-                            start=_dwell_start(samples, inst.turns), cycles=cycles)
+        samples = _samples(dwell.records, inst)
+        return select_dwell(samples, turns=dwell.turns, start=_dwell_start(samples, dwell.turns),
+                            length=dwell.length)
     except ValueError as exc:
         raise _too_few(label, samples, exc) from exc
 
@@ -150,11 +178,10 @@ def _checked(e, label):
     return e
 
 
-def _estimate(records, inst, *, estimator, m, clock_hz, k=None, cycles=None, label="dwell",
-              pool=()):
-    """The rate of one dwell's records (whole bias cycles from the first still sample); returns
-    ``(RateEstimate, Samples)``. FindFailed when the dwell cannot give one."""
-    samples = _select(records, inst, cycles=cycles, label=label)
+def _estimate(dwell, inst, *, estimator, m, clock_hz, k=None, label="dwell", pool=()):
+    """The rate of one :class:`Dwell`; returns ``(RateEstimate, Samples)``. FindFailed when the
+    dwell cannot give one."""
+    samples = _select(dwell, inst, label=label)
     try:
         e = _apply(samples, inst, estimator=estimator, m=m, clock_hz=clock_hz, k=k, pool=pool)
     except ValueError as exc:
@@ -163,11 +190,10 @@ def _estimate(records, inst, *, estimator, m, clock_hz, k=None, cycles=None, lab
 
 
 def estimate_dwells(dwells, inst, *, estimator, m, clock_hz, labels=None):
-    """The rates of several dwells of one find with one noise model pooled over all of them
-    (:mod:`host.noise`): ``dwells`` ``[(records, cycles)]``; returns ``[(RateEstimate,
-    Samples)]`` in order."""
+    """The rates of several :class:`Dwell` of one find with one noise model pooled over all of
+    them (:mod:`host.noise`); returns ``[(RateEstimate, Samples)]`` in order."""
     labels = labels or [f"dwell {i + 1}" for i in range(len(dwells))]
-    smps = [_select(r, inst, cycles=c, label=lb) for (r, c), lb in zip(dwells, labels)]
+    smps = [_select(d, inst, label=lb) for d, lb in zip(dwells, labels)]
     stats = [residual_stats(s) for s in smps]
     out = []
     for i, (smp, lb) in enumerate(zip(smps, labels)):
@@ -186,19 +212,39 @@ def _cycles(n_samples, inst):
     return max(1, round(n_samples / (2 * inst.turns)))
 
 
-def _dwell(session, n_samples, label, *, live=None):
-    """Records of one still dwell of ``n_samples`` samples rounded to whole bias cycles, after the
-    platform has settled; returns ``(records, cycles)``.
+def _ends_here(s, n, *, period, whole_cycles):
+    """Whether a dwell may end after its first ``n`` samples (directions ``s``): at a whole
+    bias cycle, or (``whole_cycles`` False) at any full revolution once it holds both ways."""
+    if whole_cycles:
+        return n % period == 0
+    head = s[:n]
+    return head[-1] != 0 and bool(np.any(head > 0)) and bool(np.any(head < 0))
 
-    ``live(samples, still)`` is called with the dwell's samples so far and how many of them are
-    still (from the first still sample) whenever a record arrives; if it returns True at a
-    whole bias cycle, the dwell ends there (fewer cycles)."""
-    period = cycle_length(session.inst.turns)
-    cycles = _cycles(n_samples, session.inst)
-    session.event("dwell_start", label=label, cycles=cycles)
+
+def _chain(first, rest):
+    if first is not None:
+        yield first
+    yield from rest
+
+
+def _dwell(session, n_samples, label, *, live=None, whole_cycles=True, lead=False):
+    """One still dwell of ``n_samples`` full revolutions (rounded to whole bias cycles when
+    ``whole_cycles``) after the platform has settled; returns a :class:`Dwell`.
+
+    ``live(samples, n, at_end)`` is called with the dwell's samples so far whenever a record
+    arrives (``at_end``: the dwell may end there, see :func:`_ends_here`, its last point
+    included); if it returns True at such a point, the dwell ends there (shorter). ``lead``: the
+    dwell begins at the last record already received (the platform has not been commanded since:
+    the first dwell of a find), not at the next one, a revolution sooner."""
+    turns = session.inst.turns
+    period = cycle_length(turns)
+    revs = 2 * turns * _cycles(n_samples, session.inst) if whole_cycles else max(1, n_samples)
+    before = next((p[-1:] for p in reversed(session.parts) if len(p)), None) if lead else None
+    session.event("dwell_start", label=label, turns=turns, revolutions=revs,
+                  lead=0 if before is None else 1)
     session.phase = f"dwell {label}"
     buf, have, used, seen = None, 0, None, 0
-    for recs in session.iter_records():
+    for recs in _chain(before, session.iter_records()):
         if buf is None or have + len(recs) > len(buf):      # grow (concatenating structured
             grown = np.zeros(2 * (have + len(recs)) + 4 * period, dtype=recs.dtype)  # arrays
             if buf is not None:                                # is slow)
@@ -208,20 +254,22 @@ def _dwell(session, n_samples, label, *, live=None):
         have += len(recs)
         allr = buf[:have]
         smp = _samples(allr, session.inst)
-        a = _dwell_start(smp, session.inst.turns)
-        still = len(smp) - a
-        for c in range(seen // period + 1, min(still, cycles * period) // period + 1):
-            # every whole cycle reached by this batch, in order
-            if c < cycles and live is not None and live(smp[a:a + c * period], c * period, True):
-                used = c
+        a = _dwell_start(smp, turns)
+        s = smp.s[a:]
+        still = len(s)
+        for n in range(seen + 1, still + 1):          # every sample of this batch, in order
+            if not _ends_here(s, n, period=period, whole_cycles=whole_cycles):
+                continue
+            stop = live is not None and live(smp[a:a + n], n, True)
+            if stop or np.count_nonzero(s[:n]) >= revs:
+                used = n
                 break
         if used is not None:
             break
-        if still >= cycles * period:
-            used = cycles
-            break
-        if live is not None and still > 0 and still % period:
+        if live is not None and still > seen:
             live(smp[a:], still, False)
         seen = still
-    session.event("dwell_end", label=label, records=have, cycles=used)
-    return allr.copy(), used
+    d = Dwell(records=allr.copy(), length=used, turns=turns)
+    session.event("dwell_end", label=label, records=have, samples=used, cycles=d.cycles,
+                  turns=turns)
+    return d

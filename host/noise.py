@@ -117,15 +117,18 @@ def pooled_noise(stats, *, interpolated, arw=None, q=None, clock_hz=None):
 
 
 #: ``--target-sigma``'s confidence that the 1σ is not larger than it says: the normal
-#: quantile of :func:`upper_factor` (0.5: one-sided 69 %; on the twin, 1 overshoots a 16″ target
-#: to 14″ and 0 stops on low estimates, the rms 1.2 times the reported 1σ).
-TARGET_CONFIDENCE_Z = 0.5
+#: quantile of :func:`upper_factor` (0.2: one-sided 58 %). It trades time for margin. A dwell that
+#: may end at any revolution ends more often on a noise estimate that came out low by chance
+#: than on one that came out high, and the final 1σ shares that estimate: on the twin, 100
+#: whole finds to 16″ each, z = 0 gave an rms of 17.1″ (1.09 times the reported 1σ) in a median
+#: 117 s, z = 0.25 15.7″ (1.03 times) in 122 s.
+TARGET_CONFIDENCE_Z = 0.2
 
 
 #: Fewest degrees of freedom of a measured noise that may end a dwell under --target-sigma:
 #: below it the estimate is too loose to stop on (on the twin, a dwell 1 ended after 3 cycles
 #: on a low estimate could not be made up by dwell 2: 1σ 20-25″ for a 16″ target).
-MIN_STOP_DOF = 12
+MIN_STOP_DOF = 16
 
 
 def upper_factor(dof, z=None):

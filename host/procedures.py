@@ -7,8 +7,8 @@ Records are written to the data file (``--out``) as they arrive, before anything
 them. Results are dicts in SI (``host.output`` formats them).
 
 A find: the bias table runs throughout, at a short bias cycle (:mod:`host.coarse`); a coarse find
-over three platform positions, then the east-west fine find: the sensitive axis turned to east,
-one dwell of whole bias cycles, a 180° turn, a second dwell; the exact two-position solution with
+over two platform positions, then the east-west fine find: the sensitive axis turned to east,
+one dwell, a 180° turn, a second dwell; the exact two-position solution with
 the two measured platform angles (:func:`host.solvers.two_position`), refined by one weighted
 solve over every position, coarse ones included (:func:`host.solvers.joint_solve`).
 """
@@ -24,10 +24,11 @@ from .errors import NfError, UsageError, FindFailed, LinkLost
 from . import estimators as est
 from .samples import cycle_length, calibrate_k, platform_angle
 from .solvers import two_position, joint_solve, joint_sigma, horizontal_earth_rate
-from .coarse import FIND_TURNS, coarse_find, fine_samples_for_budget, nearer_of_east_west
+from .coarse import find_turns, coarse_find, fine_samples_for_budget, nearer_of_east_west
 from .session import Instrument, Session, open_session, _check_latitude
-from .dwell import MIN_SAMPLES, _samples, _apply, _estimate, _cycles, _dwell, estimate_dwells
-from .noise import residual_stats, upper_factor
+from .dwell import (MIN_SAMPLES, Dwell, _samples, _apply, _estimate, _cycles, _dwell,
+                    estimate_dwells, whole_cycles_for)
+from .noise import MIN_STOP_DOF, residual_stats, upper_factor
 
 __all__ = ["Instrument", "find", "campaign", "sweep", "record", "replay", "status", "allan", "load",
            "Session", "open_session"]
@@ -45,10 +46,11 @@ class _LiveSigma:
     """Live 1σ of the azimuth during the fine find: the 1σ of the final weighted solve
     (:func:`host.solvers.joint_sigma`) over the coarse positions (``extra``: their platform
     angles and rate σ) and the fine pair, with the estimator's σ under the noise model; while
-    dwell 1 runs, an equal second dwell is assumed; while dwell 2 runs, dwell 1's final σ is
-    used. Without coarse positions this is eq. 6: ``sqrt(2)*s1/(2*Omega_h)``, then
+    dwell 1 runs, an equal second dwell is assumed (its σ and the degrees of freedom it adds to
+    the noise estimate); while dwell 2 runs, dwell 1's final σ is used. Without coarse positions this is eq. 6: ``sqrt(2)*s1/(2*Omega_h)``, then
     ``hypot(s1, s2)/(2*Omega_h)``. K is the first dwell's (nominal ACC_K before). Keeps the
-    trace ``(board time s, σ rad, position)`` and says when the target is reached."""
+    trace ``(board time s, σ rad, position)`` and says when the target is reached. ``extra``:
+    ``[(platform angle, Samples)]`` of the coarse positions."""
 
     def __init__(self, session, *, estimator, m, target, progress, total, az0=0.0, p1=None,
                  extra=()):
@@ -70,6 +72,7 @@ class _LiveSigma:
     def first_done(self, e, samples):
         self.sigma1, self.k, self.position = e.sigma, e.k, 2
         self.samples1 = samples
+        self.revs1 = int(np.count_nonzero(samples.s))
 
     def _at(self, samples, pool):
         return _apply(samples, self.s.inst, estimator=self.estimator, m=self.m,
@@ -89,71 +92,93 @@ class _LiveSigma:
             return None
         if e.noise is None or (e.noise.dof is None and not self.s.inst.arw):
             return None     # too few samples yet to measure the noise
-        self.upper = upper_factor(e.noise.dof if e.noise is not None else None)
+        dof = e.noise.dof
+        if dof is not None and dof >= MIN_STOP_DOF and self.position == 1:
+            st = residual_stats(samples)    # as the final solve will have it, after an equal
+            dof += st.dof if st is not None else 0      # second dwell
+        self.upper = upper_factor(dof)
         if not self.extra:
             return math.hypot(e.sigma, other) / (2 * self.omega_h)
+        # the coarse positions' σ under the same noise model as the fine dwells' (a coarse
+        # dwell alone has too few revolutions to measure it)
+        fine = [residual_stats(samples)] + (
+            [residual_stats(self.samples1)] if self.position == 2 else [])
+        try:
+            cs = [self._at(c, [st for j, st in enumerate(self.pool) if j != i] + fine).sigma
+                  for i, (_, c) in enumerate(self.extra)]
+        except (ValueError, np.linalg.LinAlgError):
+            return None
         p = [a for a, _ in self.extra] + [self.p1, self.p1 + math.pi]
-        s = [x for _, x in self.extra] + [other, e.sigma]
+        s = cs + [other, e.sigma]
         return joint_sigma(self.az0, p, s, latitude=self.s.latitude)
 
-    def __call__(self, samples, still, whole):
+    def __call__(self, samples, still, at_end):
         sig = self.sigma(samples)
         if sig is not None:
             t = int(samples.records["t_mark"][-1]) / self.s.clock_hz
             self.trace.append((t, sig, self.position))
-            if whole:
+            if at_end:
                 self.at_cycles.append(sig)
         label = f"fine find {self.position}/2" + (
             f" σ {sig / ARCSEC:.1f}″" if sig is not None else "")
         if self.target is not None:
             label += f" (target {self.target / ARCSEC:.1f}″)"
         _step(self.progress, still, self.total, label)
-        return bool(whole and self.target is not None and sig is not None
-                    and sig * self.upper <= self.target)
+        if not (at_end and self.target is not None and sig is not None):
+            return False
+        if self.position == 2 and np.count_nonzero(samples.s) < MIN_SECOND_SHARE * self.revs1:
+            return False
+        return sig * self.upper <= self.target
+
+
+#: ``--target-sigma``: dwell 2 ends no sooner than this share of dwell 1's full revolutions. The
+#: two-position find is best with equal dwells, and dwell 2 ends sooner only when the noise
+#: estimate has dropped; on the twin, a dwell 1 that ended on an estimate seven times too low
+#: was followed by a dwell 2 of 3 revolutions (an error of 64″, 4.4σ).
+MIN_SECOND_SHARE = 0.75
 
 
 def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=None,
               p1=None, progress=None, target_sigma=None, coarse=None):
     """The east-west two-position fine find around the coarse azimuth ``az0``.
 
-    ``samples`` per position (rounded to whole bias cycles; default the preset's);
-    ``target_sigma`` (rad): end a dwell early, at a whole bias cycle, once the live 1σ of the
-    azimuth (:class:`_LiveSigma`) is at or below it. Sets ``session.last_dwells`` (the records of
-    the two dwells), ``session.last_cycles`` and ``session.live`` (the live σ). ``coarse``: the
+    ``samples``: full revolutions per position (default the preset's; rounded to whole bias
+    cycles for every estimator but the optimal one, :func:`host.dwell.whole_cycles_for`);
+    ``target_sigma`` (rad): end a dwell early, where it may end, once the live 1σ of the
+    azimuth (:class:`_LiveSigma`) is at or below it. Sets ``session.last_dwells`` (the two
+    :class:`host.dwell.Dwell`) and ``session.live`` (the live σ). ``coarse``: the
     coarse find (:class:`host.coarse.CoarseResult`), whose positions the live σ counts. Without
     ``p1`` the sensitive axis goes first to east or to west, whichever is nearer."""
     inst = session.inst
     n = samples or inst.samples
     if p1 is None:
         p1 = nearer_of_east_west(az0, session.platform_angle())
-    period = cycle_length(inst.turns)
-    extra = [] if coarse is None else [(a, e.sigma) for a, e in zip(coarse.angles,
-                                                                    coarse.estimates)]
+    whole = whole_cycles_for(estimator)
+    total = _cycles(n, inst) * cycle_length(inst.turns) if whole else n
+    extra = [] if coarse is None else list(zip(coarse.angles, coarse.samples))
     live = _LiveSigma(session, estimator=estimator, m=moving_points, target=target_sigma,
-                      progress=progress, total=_cycles(n, inst) * period, az0=az0, p1=p1,
+                      progress=progress, total=total, az0=az0, p1=p1,
                       extra=extra)
     if coarse is not None:          # the noise model pooled over the dwells so far
         live.pool = [residual_stats(s) for s in coarse.samples]
     session.event("fine_find", azimuth=az0, p1=p1)
-    angles, ests, dwells, cycles = [], [], [], []
+    angles, ests, dwells = [], [], []
     for i, p in enumerate((p1, p1 + math.pi)):
         _step(progress, 0, live.total, f"fine find {i + 1}/2: platform move")
         session.move_to(p)
-        recs, c = _dwell(session, n, f"fine{i + 1}", live=live)
-        e, smp = _estimate(recs, inst, estimator=estimator, m=moving_points,
-                           clock_hz=session.clock_hz, cycles=c, label=f"fine position {i + 1}")
+        d = _dwell(session, n, f"fine{i + 1}", live=live, whole_cycles=whole)
+        e, smp = _estimate(d, inst, estimator=estimator, m=moving_points,
+                           clock_hz=session.clock_hz, label=f"fine position {i + 1}")
         ests.append(e)
-        dwells.append(recs)
-        cycles.append(c)
+        dwells.append(d)
         angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
         if i == 0:
             live.first_done(e, smp)
     # the final rates with one noise model measured on both dwells
-    ests = [e for e, _ in estimate_dwells(list(zip(dwells, cycles)), inst, estimator=estimator,
+    ests = [e for e, _ in estimate_dwells(dwells, inst, estimator=estimator,
                                           m=moving_points, clock_hz=session.clock_hz,
                                           labels=["fine position 1", "fine position 2"])]
     session.last_dwells = dwells
-    session.last_cycles = cycles
     session.live = live
     sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
                        latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
@@ -161,15 +186,12 @@ def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=
     return sol, ests, angles
 
 
-def compare_estimators(session, dwells, angles, *, az0, moving_points=None, cycles=None):
-    """The azimuth of every estimator on the same two dwells: ``{name: azimuth}``. ``cycles``:
-    bias cycles per dwell (one number, one per dwell, or None: those of the last fine find)."""
-    if cycles is None:
-        cycles = getattr(session, "last_cycles", None)
-    per = list(cycles) if isinstance(cycles, (list, tuple)) else [cycles] * len(dwells)
+def compare_estimators(session, dwells, angles, *, az0, moving_points=None):
+    """The azimuth of every estimator on the same two :class:`host.dwell.Dwell`:
+    ``{name: azimuth}``."""
     out = {}
     for name in est.ESTIMATORS:
-        pair = [e for e, _ in estimate_dwells(list(zip(dwells, per)), session.inst,
+        pair = [e for e, _ in estimate_dwells(dwells, session.inst,
                                               estimator=name, m=moving_points,
                                               clock_hz=session.clock_hz)]
         sol = two_position(pair[0].rate, pair[1].rate, p1=angles[0], p2=angles[1],
@@ -178,8 +200,8 @@ def compare_estimators(session, dwells, angles, *, az0, moving_points=None, cycl
     return out
 
 
-def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycles=None,
-            live=None, coarse_estimates=None):
+def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwells=None,
+            samples=None, live=None, coarse_estimates=None):
     clock = session.clock_hz if session.board is not None else None
     res = {
         "azimuth": sol.azimuth,
@@ -197,8 +219,10 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, cycl
         "turns_each_way": session.inst.turns,
         "noise": _noise_summary(ests[0], session.inst, clock),
     }
-    if cycles is not None:
-        res["cycles_per_position"] = list(cycles)
+    if dwells is not None:
+        res["cycles_per_position"] = [d.cycles for d in dwells]
+    if samples is not None:
+        res["revolutions_per_position"] = [int(np.count_nonzero(x.s)) for x in samples]
     if clock:
         res["position_duration"] = [e.duration / clock for e in ests]
     if live is not None and live.at_cycles:
@@ -236,7 +260,7 @@ def _noise_summary(e, inst, clock_hz):
 def _final_solve(inst, *, latitude, clock_hz, fine, coarse, estimator, moving_points, az0):
     """The fine pair's rates and, after a coarse find, one weighted solve over every position
     (:func:`host.solvers.joint_solve`), with one noise model pooled over all dwells. ``fine``,
-    ``coarse``: ``[(records, cycles)]`` of the fine pair and of the coarse positions; ``az0``:
+    ``coarse``: the :class:`host.dwell.Dwell` of the fine pair and of the coarse positions; ``az0``:
     the azimuth the find steered by (the branch; None: position 1 at east). Returns
     ``(solution, fine estimates, fine platform angles, fine samples, coarse estimates)``."""
     dwells = list(fine) + list(coarse)
@@ -260,9 +284,9 @@ def _final_solve(inst, *, latitude, clock_hz, fine, coarse, estimator, moving_po
 def _run_find(session, *, estimator, samples, moving_points, east_angle, progress, coarse=True,
               target_sigma=None, turns=None):
     b = session.board
-    if turns is None:       # the reversal-aware estimator runs at a short cycle; the paper's at theirs
-        turns = FIND_TURNS if estimator == "optimal" else session.inst.turns
-    session.inst = dataclasses.replace(session.inst, turns=turns)
+    coarse_turns, fine_turns = find_turns(estimator, turns, session.inst.turns)
+    session.inst = dataclasses.replace(
+        session.inst, turns=coarse_turns if east_angle is None else fine_turns)
     inst = session.inst
     t0 = b.board_time()
     b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0,
@@ -279,25 +303,29 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
         c = coarse_find(session, estimator=estimator,
                         step=lambda d, n, lb: _step(progress, d, n, lb))
         az0 = c.azimuth
+        if fine_turns != inst.turns:    # the half cycle in progress ends during the move
+            b.configure(bias_turns=fine_turns)
+            session.inst = inst = dataclasses.replace(inst, turns=fine_turns)
+            session.event("bias_turns", turns=fine_turns)
         here = session.platform_angle()
         p1 = nearer_of_east_west(az0, here)
-        if samples is None and inst.turns == FIND_TURNS:     # the paper's cycle: its 48
+        if samples is None and not whole_cycles_for(estimator):   # the paper's: its 48
             samples = fine_samples_for_budget(
                 session, coarse=c, elapsed=b.board_time() - t0,
-                move_to_east=(p1 - here + math.pi) % _TWO_PI - math.pi)
+                move_to_east=(p1 - here + math.pi) % _TWO_PI - math.pi, turns=fine_turns)
     else:
         p1 = east_angle
         az0 = (math.pi / 2 - east_angle) % _TWO_PI
     sol, ests, angles = fine_find(session, az0=az0, estimator=estimator, samples=samples,
                                   moving_points=moving_points, p1=p1, progress=progress,
                                   target_sigma=target_sigma, coarse=c)
-    sol, ests, angles, _, coarse_ests = _final_solve(
+    sol, ests, angles, smps, coarse_ests = _final_solve(
         inst, latitude=session.latitude, clock_hz=session.clock_hz,
-        fine=zip(session.last_dwells, session.last_cycles),
-        coarse=zip(c.dwells, c.cycles) if c is not None else (), estimator=estimator,
+        fine=session.last_dwells, coarse=c.dwells if c is not None else (), estimator=estimator,
         moving_points=moving_points, az0=az0)
     return _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
-                   cycles=session.last_cycles, live=session.live, coarse_estimates=coarse_ests)
+                   dwells=session.last_dwells, samples=smps, live=session.live,
+                   coarse_estimates=coarse_ests)
 
 
 def _samples_of(samples, dwell):
@@ -472,6 +500,19 @@ def record(*, duration, angle=None, out, device=None, sim=False, preset=None, se
     return res
 
 
+def _check_one_angle(file, records):
+    """DataFileError unless the platform stood at one angle over the records (the input rate
+    of a file that spans several positions, a find's, changes with the heading)."""
+    from .errors import DataFileError
+    pos = np.asarray(records["plat_pos"]).astype(np.int64)
+    moving = np.count_nonzero(np.asarray(records["plat_moving"]))
+    if len(pos) and (moving or pos.max() - pos.min() > 4):
+        raise DataFileError(f"{file}: the platform moved during it ({moving} records while "
+                            f"moving, positions {pos.min()}..{pos.max()} counts): an Allan "
+                            "deviation needs one platform angle",
+                            hint="record one: nf-host record --duration SECONDS --out FILE")
+
+
 def _input_rate(records, inst, clock_hz):
     """``(t s, rate rad/s)`` of each valid full-revolution sample (K self-calibrated)."""
     smp = _samples(records, inst)
@@ -496,6 +537,7 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
     if preset is None:
         raise NfError(f"{file}: no preset in the header; cannot interpret the records")
     inst = Instrument.from_preset(preset, arw=arw)
+    preset_turns = inst.turns
     turns = [ev.get("turns") for ev in events if ev.get("type") == "bias_turns"]
     if turns and turns[-1]:
         inst = dataclasses.replace(inst, turns=int(turns[-1]))
@@ -506,7 +548,7 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
         raise UsageError("the file has no latitude; give --latitude")
     lat = _check_latitude(lat)
     clock = _clock_of(header, preset)
-    dwells = _dwells_from_events(records, events)
+    dwells = _dwells_from_events(records, events, turns=preset_turns)
     fine = [d for d in dwells if d[0].startswith("fine")]
     if len(fine) < 2:
         raise FindFailed(f"{file}: holds {len(fine)} complete fine dwells, a find needs 2")
@@ -530,10 +572,10 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
             if ev.get("type") == "fine_find"] if fine_start is not None else []
     az_hint = plan[-1].get("azimuth") if plan else None
     sol, ests, angles, smps, _ = _final_solve(
-        inst, latitude=lat, clock_hz=clock, fine=[(recs, cyc) for _, recs, cyc in fine],
-        coarse=[(recs, cyc) for _, recs, cyc in coarse], estimator=estimator,
+        inst, latitude=lat, clock_hz=clock, fine=[d for _, d in fine],
+        coarse=[d for _, d in coarse], estimator=estimator,
         moving_points=moving_points, az0=az_hint)
-    res = _result(sol, ests, angles, session, cycles=[c_ for _, _, c_ in fine])
+    res = _result(sol, ests, angles, session, dwells=[d for _, d in fine], samples=smps)
     res["position_duration"] = [e.duration / clock for e in ests]
     if plot is not None:
         from .plots import plot_live_sigma
@@ -565,20 +607,27 @@ def _clock_of(header, preset):
     return ident.get("clock_hz") or preset.board.clock_hz
 
 
-def _dwells_from_events(records, events):
-    """``[(label, records, cycles)]`` of each dwell bracketed by dwell_start/dwell_end events
-    (events carry the count of records written before them as ``records_before``; dwell_end the
-    bias cycles used, when the dwell ended early)."""
+def _dwells_from_events(records, events, *, turns):
+    """``[(label, Dwell)]`` of each dwell bracketed by dwell_start/dwell_end events (events
+    carry the count of records written before them as ``records_before``; dwell_end the samples
+    used and the bias table's turns; files from before those keys: the bias cycles used and
+    the turns of the last bias_turns event, else ``turns``)."""
     out, start = [], {}
     for ev in events:
         kind = ev.get("type")
         at = ev.get("records_before")
-        if kind == "dwell_start":
-            start[ev.get("label")] = (at, ev.get("cycles"))
+        if kind == "bias_turns" and ev.get("turns"):
+            turns = int(ev["turns"])
+        elif kind == "dwell_start" and at is not None:
+            start[ev.get("label")] = (at - int(ev.get("lead") or 0), ev.get("cycles"))
         elif kind == "dwell_end" and ev.get("label") in start and at is not None:
             a, cyc = start.pop(ev["label"])
-            cyc = ev.get("cycles", cyc)
-            out.append((ev["label"], records[a:at], cyc))
+            t = int(ev.get("turns") or turns)
+            length = ev.get("samples")
+            if length is None:
+                cyc = ev.get("cycles", cyc)
+                length = None if cyc is None else int(cyc) * cycle_length(t)
+            out.append((ev["label"], Dwell(records=records[a:at], length=length, turns=t)))
     return out
 
 
@@ -597,7 +646,18 @@ def allan(*, file=None, recover=False, duration=None, angle=None, out=None, devi
     preset = Preset.from_dict(data.header["preset"])
     inst = Instrument.from_preset(preset)
     clock = _clock_of(data.header, preset)
-    t, rate = _input_rate(data.records, inst, clock)
+    turns = [ev.get("turns") for ev in data.events if ev.get("type") == "bias_turns"]
+    if turns and turns[-1]:
+        inst = dataclasses.replace(inst, turns=int(turns[-1]))
+    _check_one_angle(file, data.records)
+    try:
+        t, rate = _input_rate(data.records, inst, clock)
+    except ValueError as exc:           # no K: the table never ran both ways
+        period = cycle_length(inst.turns) * 2.0
+        raise FindFailed(f"{file}: the Allan deviation needs the bias table's both directions: "
+                         f"{exc}", hint=f"record at least one bias cycle, about {period:.0f} s "
+                         f"({inst.turns} turns each way), e.g. nf-host record --duration "
+                         f"{10 * period:.0f}") from None
     dt = float(np.mean(np.diff(t))) if len(t) > 1 else 2.0
     if len(rate) < 3:
         raise FindFailed(f"{file}: {len(rate)} good samples are too few for an Allan deviation")

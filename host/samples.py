@@ -18,7 +18,9 @@ table revolution: given (the gateware's ``ACC_K / 2**16``) or self-calibrated wi
 A dwell spans whole bias cycles (:func:`select_dwell`): with ``turns`` revolutions each way a cycle
 is ``2 * (turns + 1)`` samples, ``turns`` forward, one reversal, ``turns`` backward, one reversal
 (see :mod:`hdl.sequencer`), so forward and backward samples are equally many and the scale-factor
-error, its asymmetry and any direction-dependent offset of the mark cancel.
+error, its asymmetry and any direction-dependent offset of the mark cancel. The optimal
+estimator fits that direction term (K) instead, so its dwells may end at any full revolution
+(``select_dwell(length=...)``).
 
 Platform angles: ``plat_pos`` counts increase clockwise seen from above, like azimuth, so the
 heading of the sensitive axis is the azimuth of the platform zero plus :func:`platform_angle`.
@@ -283,8 +285,10 @@ def cycle_length(turns):
     return 2 * (int(turns) + 1)
 
 
-def select_dwell(samples, *, turns, start=0, stop=None, cycles=None, anchor="any"):
-    """The longest (or ``cycles``-long) stretch of whole bias cycles in ``samples[start:stop]``.
+def select_dwell(samples, *, turns, start=0, stop=None, cycles=None, length=None, anchor="any"):
+    """The longest (or ``cycles``-long) stretch of whole bias cycles in ``samples[start:stop]``,
+    or, with ``length``, its first ``length`` samples (any number: the optimal estimator fits
+    the direction term K, so it needs no balance, only both directions).
 
     The stretch begins at the first sample of ``start:stop`` (``anchor="any"``) or at the first
     forward sample after a reversal (``anchor="forward"``) and holds ``cycles`` cycles of
@@ -304,6 +308,8 @@ def select_dwell(samples, *, turns, start=0, stop=None, cycles=None, anchor="any
         a = cand[0]
     elif anchor != "any":
         raise ValueError(f"anchor must be 'any' or 'forward', not {anchor!r}")
+    if length is not None:
+        return _stretch(samples, a, b, int(length), period)
     fit = (b - a) // period
     n = fit if cycles is None else int(cycles)
     if n < 1 or n > fit:
@@ -316,6 +322,21 @@ def select_dwell(samples, *, turns, start=0, stop=None, cycles=None, anchor="any
                          f"(expected cycles of {period} samples for {turns} turns)")
     if np.count_nonzero(ds > 0) != np.count_nonzero(ds < 0):
         raise ValueError("the dwell does not hold as many forward as backward samples")
+    return dwell
+
+
+def _stretch(samples, a, b, length, period):
+    """``samples[a:a + length]`` (within ``b``), checked to be periodic and to hold full
+    revolutions both ways."""
+    if length < 1 or a + length > b:
+        raise ValueError(f"{b - a} samples do not hold a dwell of {length}")
+    dwell = samples[a:a + length]
+    ds = dwell.s
+    if np.any(ds[period:] != ds[:-period]):
+        raise ValueError("the table's direction sequence is not periodic over the dwell "
+                         f"(expected cycles of {period} samples)")
+    if not (np.any(ds > 0) and np.any(ds < 0)):
+        raise ValueError("the dwell does not hold full revolutions in both directions")
     return dwell
 
 

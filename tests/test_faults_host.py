@@ -184,13 +184,12 @@ def test_replay_of_an_interrupted_find(wired, monkeypatch, tmp_path, capsys):
     data = read_datafile(out)
     assert np.array_equal(data.records, records_in(wires[0].delivered))
     # the completed part: dwell 1 re-estimated from the file equals the live estimate
-    dwells = procedures._dwells_from_events(data.records, data.events)
-    assert [d[0] for d in dwells] == ["fine1"]
     preset = Preset.from_dict(data.header["preset"])
     inst = procedures.Instrument.from_preset(preset)
+    dwells = procedures._dwells_from_events(data.records, data.events, turns=inst.turns)
+    assert [d[0] for d in dwells] == ["fine1"]
     again, _ = real(dwells[0][1], inst, estimator="optimal", m=None,
-                    clock_hz=procedures._clock_of(data.header, preset), cycles=dwells[0][2],
-                    label="fine position 1")
+                    clock_hz=procedures._clock_of(data.header, preset), label="fine position 1")
     assert again.rate == live["fine position 1"].rate
     assert again.sigma == live["fine position 1"].sigma
     # replay says what is missing instead of returning a number

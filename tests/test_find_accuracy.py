@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from host import estimators as est
-from host.noise import pooled_noise, residual_stats
+from host.coarse import FINE_TURNS
+from host.noise import pooled_noise, residual_stats, interpolation_var
 from host.procedures import find
 from host.samples import platform_angle, samples_from_records
 from host.session import Instrument, Session
@@ -59,6 +60,31 @@ def test_reversal_samples_have_their_own_variance():
     assert 0.85 < ratio["aware"] < 1.2, ratio
     assert rms["ordinary"] > 1.3 * rms["aware"], rms
     assert ratio["ordinary"] < 0.7, ratio
+
+
+def test_fine_turns_bring_the_gls_to_the_arw_limit():
+    """The fine dwells' bias cycle (host.coarse.FINE_TURNS) against one turn each way, at the
+    same dwell time (40 revolutions): a reversal's lock-in step leaves its sample nearly no
+    weight, so each half cycle pays two interpolated end points of its own. The GLS 1σ under
+    the true noise over the ARW limit ``sqrt(rw/T)`` (T the dwell's duration): within 4 % at
+    FINE_TURNS, more than 6 % above it at one turn; the errors' scatter agrees."""
+    rng = np.random.default_rng(11)
+
+    def over_limit(turns):
+        sig, err = [], []
+        for _ in range(60):
+            smp = _dwell(rng, turns=turns, cycles=20 // turns)
+            model = est.NoiseModel(white_var=interpolation_var(smp), rw_var=RW_VAR,
+                                   rev_var=STEP_SD ** 2)
+            e = est.optimal(smp, noise=model, interpolated=True)
+            limit = math.sqrt(RW_VAR / float(smp.duration.sum()))
+            sig.append(e.sigma_counts_per_tick / limit)
+            err.append((e.counts_per_tick - TRUE_RATE) / limit)
+        return math.sqrt(np.mean(np.square(sig))), math.sqrt(np.mean(np.square(err)))
+
+    fine, one = over_limit(FINE_TURNS), over_limit(1)
+    assert fine[0] < 1.04 and one[0] > 1.06, (fine, one)
+    assert 0.8 < fine[1] < 1.25, fine
 
 
 def test_reversal_term_enters_linear_estimators_sigma():

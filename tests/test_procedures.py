@@ -16,6 +16,7 @@ import pytest
 
 import host.cli
 import sim.twin
+from host.coarse import FINE_TURNS
 from hdl.motion import MotionState
 from hdl.protocol import Deframer, FrameType, encode_frame, FLAG, ESC, PROTOCOL_VERSION
 from hdl.record import decode_records, decode_record, encode_record
@@ -318,10 +319,12 @@ def test_target_sigma_stops_at_whole_cycles_with_eq6_sigma(tmp_path):
 def test_unreachable_target_uses_full_dwells():
     res = procedures.find(sim=True, seed=2, east_angle=math.radians(42.75), samples=12,
                           target_sigma=0.1 * ARCSEC)
-    # 12 revolutions at the find's bias cycle (one turn each way: 2 revolutions and 2 reversals)
-    assert res["turns_each_way"] == 1
-    assert res["cycles_per_position"] == [6, 6]
-    assert res["samples_used"] == [24, 24]
+    # 12 full revolutions at the fine dwells' bias cycle (any full revolution may end a dwell of
+    # the optimal estimator), the reversal samples between them on top
+    assert res["turns_each_way"] == FINE_TURNS
+    assert res["revolutions_per_position"] == [12, 12]
+    assert all(12 + 12 // FINE_TURNS - 1 <= n <= 12 + 12 // FINE_TURNS + 1
+               for n in res["samples_used"])
 
 
 # --- plots -----------------------------------------------------------------------------------

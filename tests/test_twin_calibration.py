@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from host.procedures import compare_estimators, _cycles
+from host.procedures import compare_estimators
 from twin_finds import east_fine_find, wrapped
 
 RUNS = 16
@@ -24,8 +24,7 @@ def _scatter(samples, seeds):
     for seed in seeds:
         with east_fine_find(preset="paper", seed=seed, samples=samples, estimator="moving",
                             command="calibration") as (s, truth, sol, ests, angles):
-            az = compare_estimators(s, s.last_dwells, angles, az0=truth,
-                                    cycles=_cycles(samples, s.inst))
+            az = compare_estimators(s, s.last_dwells, angles, az0=truth)
         for name, value in az.items():
             errors.setdefault(name, []).append(wrapped(value - truth) / ARCSEC)
     return {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in errors.items()}
