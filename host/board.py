@@ -10,6 +10,7 @@ A board that restarts under the host (its TIMEBASE going back, or its record seq
 again) raises :class:`host.errors.LinkLost` saying so: its configuration and state are gone.
 """
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,8 @@ from .errors import (NfError, NoBoard, PermissionDenied, ProtocolMismatch, Gatew
                      LinkLost, LinkTimeout, DeviceFault, BiasFault, PlatformFault, EStop, RecordLoss)
 from .link import Link
 from .transport import DeviceTransport, open_transport, ftdi_candidates
+
+_log = logging.getLogger("host.board")
 
 __all__ = ["Board", "BoardInfo", "PlatformProfile", "AccResult", "open_board", "fault_error"]
 
@@ -133,6 +136,7 @@ class Board:
             raise ValueError(f"{name} is a command register: it reads 0")
         words = self.link.read(reg.address, reg.words)
         value = self._value(reg, words)
+        _log.debug("read %s = %#x", name, value & ((1 << reg.width) - 1))
         if name == "TIMEBASE":
             self._check_timebase(value)
         return value
@@ -160,6 +164,7 @@ class Board:
             for reg in regs[i:j + 1]:
                 out[reg.name] = self._value(reg, words[reg.address - base:][:reg.words])
             i = j + 1
+        _log.debug("read %s", " ".join(f"{k}={v:#x}" for k, v in out.items()))
         if "TIMEBASE" in out:
             self._check_timebase(out["TIMEBASE"])
         return out
@@ -180,6 +185,7 @@ class Board:
             raise ValueError(f"{name} = {value} does not fit {reg.width} bits")
         value &= (1 << reg.width) - 1
         words = [(value >> (32 * k)) & 0xFFFF_FFFF for k in range(reg.words)]
+        _log.debug("write %s = %#x", name, value)
         self.link.write(reg.address, words, idempotent=reg.access is Access.RW)
 
     def command(self, bits):

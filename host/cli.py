@@ -4,7 +4,8 @@ Parses and checks the arguments up front, converts them to SI and calls the proc
 subcommand (``host.procedures.<name>``, ``sim.server.serve`` for ``sim-board``), imported only when
 that subcommand runs. Prints the result for people or as JSON (:mod:`host.output`). Exit status:
 0 on success, ``NfError.exit_code`` for the host's errors, 2 for a bad command line, 130 after
-Ctrl-C (once the procedure has cleaned up and saved its data), 1 for anything else (a bug).
+Ctrl-C or SIGINT and 143 after SIGTERM, from a terminal, a script or a supervisor alike (once the
+procedure has cleaned up and saved its data), 1 for anything else (a bug).
 """
 
 import argparse
@@ -12,10 +13,12 @@ import importlib
 import logging
 import math
 import os
+import signal
 import sys
+import threading
 import traceback
 
-from . import output
+from . import interrupt, output
 from .progress import Progress
 from .units import parse_angle, from_arcsec, from_arcmin, deg
 
@@ -170,7 +173,8 @@ def _output_parent(*, plot):
     g.add_argument("--json", action="store_true", help="print the result as JSON on stdout (no progress bar)")
     if plot:
         g.add_argument("--plot", metavar="FILE.png", type=_png, help="also plot the result into FILE.png")
-    g.add_argument("-v", "--verbose", action="count", default=0, help="log more on stderr (-v info, -vv debug)")
+    g.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                   help="log more on stderr (-v info, -vv debug); also before the subcommand")
     return parent
 
 
@@ -210,8 +214,9 @@ def _parents():
                    help="the gyro's angle random walk from a calibration (e.g. nf-host allan's "
                         "arw), °/√h; default: measured on the find's own dwells")
     g.add_argument("--turns", metavar="N", type=_count,
-                   help="bias-table revolutions each way during the find (BIAS_TURNS; default 1: "
-                        "a 4-s bias cycle, the grain of every dwell); the paper's is 8")
+                   help="bias-table revolutions each way during the fine dwells (BIAS_TURNS; "
+                        "default 4 with optimal, whose coarse dwells run at 1; else the preset's, "
+                        "8 for the paper's)")
     g.add_argument("--east", metavar="DEG", type=_angle,
                    help="platform angle at which the sensitive axis points roughly east: skips the "
                         "coarse find")
@@ -270,8 +275,12 @@ def build_parser():
 
 exit status:
 {codes}
-  130  -                  interrupted (Ctrl-C), after the data so far was saved""")
+  130  -                  interrupted (Ctrl-C, SIGINT), after the data so far was saved
+  143  -                  stopped by SIGTERM, likewise""")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log more on stderr (-v info: what the procedure does, -vv debug: "
+                             "register accesses, and the traceback of an error)")
     basic, common, board, out_file, find = _parents()
     sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND")
 
@@ -361,6 +370,13 @@ def _validate(args):
             error("--duration, --angle and --out are for recording; FILE is already recorded")
         if args.file is None and args.duration is None:
             error("recording from the board needs --duration SECONDS (or give a FILE)")
+    settings, preset = getattr(args, "settings", None), getattr(args, "preset", None)
+    if settings or preset is not None:
+        from sim.preset import load_preset, PresetError     # every value checked before a
+        try:                                               # twin is built or a board opened
+            load_preset(preset or "paper", dict(settings or ()))
+        except PresetError as exc:
+            error(f"{exc} (see docs/presets.md)")
     for name in ("out", "plot"):
         path = getattr(args, name, None)
         if path is None:
@@ -472,6 +488,23 @@ def _log_handler(verbosity):
     return handler, old
 
 
+def _stop_on_signals():
+    """Handle SIGINT and SIGTERM by raising :class:`host.interrupt.Stopped`, also where they came in ignored
+    (a shell starts background jobs with SIGINT ignored, and Python then never sees Ctrl-C);
+    returns a function that restores the previous handlers. Only in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum, frame):
+        interrupt.request(signum)
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore():
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    return restore
+
+
 def _report_error(command, exc, code, as_json):
     hint = getattr(exc, "hint", "")
     print(f"{PROG}: error: {exc}", file=sys.stderr)
@@ -497,6 +530,7 @@ def main(argv=None):
     as_json = bool(getattr(args, "json", False))
     progress = Progress(enabled=False) if as_json else Progress()
     handler, old_level = _log_handler(args.verbose)
+    restore_signals = _stop_on_signals()
     try:
         try:
             fn = _target(*_TARGETS[args.command], args.command)
@@ -511,13 +545,21 @@ def main(argv=None):
             if text:
                 print(text)
         return 0
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        restore_signals()
+        interrupt.clear()
+        signum = getattr(exc, "signum", signal.SIGINT)
+        name = signal.Signals(signum).name
+        code = 128 + signum
+        where = getattr(args, "out", None)
+        saved = f"; the data so far is in {where}" if where and os.path.exists(where) else ""
+        print(f"{PROG}: interrupted ({name}){saved}", file=sys.stderr)
         if as_json:
             print(output.dumps({"command": args.command, "ok": False,
-                                "error": {"type": "KeyboardInterrupt", "message": "interrupted",
-                                          "hint": "", "exit_code": EXIT_INTERRUPTED}}))
-        return EXIT_INTERRUPTED
+                                "error": {"type": "KeyboardInterrupt",
+                                          "message": f"interrupted ({name})",
+                                          "hint": "", "exit_code": code}}))
+        return code
     except NfError as exc:
         _report_error(args.command, exc, exc.exit_code, as_json)
         if args.verbose >= 2:
@@ -530,5 +572,6 @@ def main(argv=None):
             print(output.dumps(output.error_json(args.command, exc, EXIT_INTERNAL)))
         return EXIT_INTERNAL
     finally:
+        restore_signals()
         logging.getLogger().removeHandler(handler)
         logging.getLogger().setLevel(old_level)

@@ -30,6 +30,7 @@ from hdl.protocol import (PROTOCOL_VERSION, MAX_BURST, FrameType, ErrorCode, Def
                           encode_frame)
 from hdl.record import RECORD_BYTES, RECORD_DTYPE, decode_records
 
+from . import interrupt
 from .errors import LinkTimeout, ProtocolMismatch, CommandRejected
 
 __all__ = ["Link", "logging_trace", "READ_CHUNK", "REORDER_WINDOW"]
@@ -117,6 +118,7 @@ class Link:
     def request(self, ftype, body, *, idempotent, timeout=None):
         """Send a command and return its response :class:`Frame` (READ_DATA, WRITE_ACK or
         STREAM_ACK); ERROR responses raise, timeouts are retried if ``idempotent``."""
+        interrupt.check()
         ftype = FrameType(ftype)
         attempts = 1 + (self.retries if idempotent else 0)
         for attempt in range(attempts):
@@ -194,6 +196,7 @@ class Link:
         """One read of the transport; dispatches records and faults. Returns the responses that
         arrived outside any request (counted as stale). On a simulated board this is where the
         simulation advances (by up to its idle limit)."""
+        interrupt.check()
         stray = list(self._receive())
         for frame in stray:
             self.counts["stale"] += 1

@@ -7,6 +7,10 @@ name split at ``_`` into words, a word matching when it begins with one of the r
 ========================================  =========  ======================  =========================
 words                                     kind       human                   JSON keys (SI, user units)
 ========================================  =========  ======================  =========================
+``count``, ``phase``, ``errors``, ``seq``  count      as is                   ``NAME``
+``records``, ``samples``, ``cycles`` …
+(whole words; also every field of a
+result named so)
 ``rate``, ``adev``, ``mdev``, ``bias``,   rate       ``°/h``                 ``NAME_rad_s``, ``NAME_deg_h``
 ``drift``
 ``sigma``                                 sigma      arc-seconds             ``NAME_rad``, ``NAME_arcsec``
@@ -34,17 +38,24 @@ __all__ = ["field_kind", "as_mapping", "azimuth_text", "angle_text", "sigma_text
            "dumps", "format_result", "error_json"]
 
 _RATE_WORDS = {"rate", "adev", "mdev", "bias", "drift"}
+#: Words of counters and states: a field named with one is a count, whatever else its name
+#: says (``bias_count``, ``bias_phase``), and so is every field of a result named with one
+#: (``decoder_errors.bias``).
+_COUNT_WORDS = {"count", "counts", "counter", "counters", "phase", "errors", "seq", "records",
+                "frames", "samples", "cycles", "revolutions", "steps", "reversals", "turns"}
 
 
 def field_kind(name):
-    """The unit kind of a result field from its name: rate, sigma, latitude, azimuth, angle or
-    None (see the module docstring). A word matches when it begins with the rule's word
+    """The unit kind of a result field from its name: count, rate, sigma, latitude, azimuth,
+    angle, seconds or None (see the module docstring). A word matches when it begins with the rule's word
     (``rates``, ``sigma2``, ``headings``)."""
     words = str(name).lower().split("_")
 
     def has(*stems):
         return any(w.startswith(stem) for w in words for stem in stems)
 
+    if _COUNT_WORDS.intersection(words):
+        return "count"
     if has(*_RATE_WORDS):
         return "rate"
     if has("sigma"):
@@ -157,8 +168,9 @@ def _is_column(value):
     return isinstance(value, list) and len(value) > 1 and all(_is_number(v) for v in value)
 
 
-def format_result(command, result):
-    """The human report of ``command``'s result (several lines, no trailing newline)."""
+def format_result(command, result, *, counts=False):
+    """The human report of ``command``'s result (several lines, no trailing newline);
+    ``counts``: every field is a count (the result is a field named with a count word)."""
     res = as_mapping(result)
     if res is None:
         return "" if result is None else _human("", result)
@@ -199,9 +211,10 @@ def format_result(command, result):
             sub = as_mapping(value)
             if sub is not None and not isinstance(value, (list, tuple)):
                 lines.append(f"{key}:")
-                lines += ["  " + line for line in format_result(command, sub).splitlines()]
+                lines += ["  " + line for line in format_result(
+                    command, sub, counts=counts or field_kind(key) == "count").splitlines()]
             else:
-                lines.append(f"{key.ljust(width)}  {_human(key, value)}")
+                lines.append(f"{key.ljust(width)}  {_human('count' if counts else key, value)}")
     return "\n".join(lines)
 
 
@@ -227,11 +240,11 @@ _SUFFIXES = {
 }
 
 
-def _json_value(value):
+def _json_value(value, counts=False):
     value = _plain(value)
     sub = as_mapping(value)
     if sub is not None:
-        return _json_fields(sub)
+        return _json_fields(sub, counts=counts)
     if isinstance(value, list):
         return [_json_value(v) for v in value]
     if _is_number(value):
@@ -241,19 +254,19 @@ def _json_value(value):
     return str(value)
 
 
-def _json_fields(res):
+def _json_fields(res, counts=False):
     out = {}
     for key, value in res.items():
         key = str(key)
         value = _plain(value)
-        kind = field_kind(key)
+        kind = "count" if counts else field_kind(key)
         numeric = _is_number(value) or value is None or (
             isinstance(value, list) and value and all(_is_number(v) or v is None for v in value))
         if kind in _SUFFIXES and numeric:
             for suffix, fn in _SUFFIXES[kind]:
                 out[f"{key}_{suffix}"] = _convert(kind, value, fn)
         else:
-            out[key] = _json_value(value)
+            out[key] = _json_value(value, counts=kind == "count")
     return out
 
 

@@ -19,6 +19,7 @@ import os
 
 import numpy as np
 
+from . import interrupt
 from .board import open_board
 from .errors import NfError, UsageError, FindFailed, LinkLost
 from . import estimators as est
@@ -338,6 +339,8 @@ def _finish(session, exc):
     """Clean up after a procedure: on an error or Ctrl-C stop the platform and the bias table;
     save every record received; close the data file (``end`` with the reason); close the
     board."""
+    if isinstance(exc, KeyboardInterrupt):
+        interrupt.clear()           # the stop request has arrived: the clean-up may talk
     if isinstance(exc, LinkLost) and not getattr(exc, "_nf_context", False):
         n = sum(len(p) for p in session.parts) + session.board.link.pending_records
         where = f"; they are saved in {session.writer.path}" if session.writer is not None else ""
@@ -653,7 +656,7 @@ def allan(*, file=None, recover=False, duration=None, angle=None, out=None, devi
     try:
         t, rate = _input_rate(data.records, inst, clock)
     except ValueError as exc:           # no K: the table never ran both ways
-        period = cycle_length(inst.turns) * 2.0
+        period = 4.0 * inst.turns       # s: 2*turns revolutions of about 2 s
         raise FindFailed(f"{file}: the Allan deviation needs the bias table's both directions: "
                          f"{exc}", hint=f"record at least one bias cycle, about {period:.0f} s "
                          f"({inst.turns} turns each way), e.g. nf-host record --duration "

@@ -1,6 +1,7 @@
 """A board opened for the procedures: what the host knows of the instrument (from the preset), the
 latitude, the data file the records go to as they arrive, and, under ``--sim``, the twin's truth."""
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -13,6 +14,12 @@ from .solvers import MAX_LATITUDE
 __all__ = ["Instrument", "Session", "open_session"]
 
 _TWO_PI = 2 * math.pi
+_log = logging.getLogger("host.session")
+
+
+def _short(v):
+    """A field of an event for the log: floats to 6 digits."""
+    return f"{v:.6g}" if isinstance(v, float) else v
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,9 @@ class Session:
         return RECORD_DTYPE
 
     def event(self, kind, **fields):
+        """Note a step of the procedure: in the data file (with the records so far before it)
+        and in the log (``-v``)."""
+        _log.info("%s %s", kind, " ".join(f"{k}={_short(v)}" for k, v in fields.items()))
         if self.writer is not None:
             self.take()
             self.writer.event(kind, **fields)
@@ -145,7 +155,11 @@ def open_session(*, device=None, sim=False, preset=None, seed=None, settings=Non
     overrides = dict(settings or {})
     if sim:
         from sim.twin import make_board
-        dev = make_board(preset or "paper", seed=seed, overrides=overrides)
+        try:
+            dev = make_board(preset or "paper", seed=seed, overrides=overrides)
+        except (ValueError, OverflowError) as exc:      # PresetError is a ValueError
+            raise UsageError(f"the twin cannot be built from this preset: {exc}",
+                             hint="check the --preset and --set values (docs/presets.md)") from None
         the_preset = dev.model.twin.preset
         board = open_board(device=dev)
         truth = {"true_azimuth": dev.model.twin.true_zero_azimuth(),

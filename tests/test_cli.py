@@ -142,8 +142,8 @@ def test_find_gets_si_keywords(procs, tmp_path):
     procs.find.result = find_result()
     out, plot = tmp_path / "run.nfr", tmp_path / "run.png"
     argv = ["find", "--sim", "--latitude", "28.2", "--seed", "5", "--preset", "paper",
-            "--set", "rlg.arw=2e-4", "--set", "table.turns=8", "--set", "site.note=windy",
-            "--set", "board.fast=true", "-N", "48", "-M", "15", "--target-sigma", "10",
+            "--set", "rlg.arw=2e-4", "--set", "table.turns=8", "--set", "site.zero_azimuth=12.5",
+            "--set", "board.seed=3", "-N", "48", "-M", "15", "--target-sigma", "10",
             "--east", "90°30′", "--estimator", "optimal", "--arw", "1.5e-4", "--turns", "2",
             "--out", str(out), "--plot", str(plot)]
     assert main(argv) == 0
@@ -152,7 +152,7 @@ def test_find_gets_si_keywords(procs, tmp_path):
     assert hasattr(progress, "step") and not progress.enabled      # stdout is not a terminal
     assert kw == {
         "device": None, "sim": True, "preset": "paper", "seed": 5,
-        "settings": {"rlg.arw": 2e-4, "table.turns": 8, "site.note": "windy", "board.fast": True},
+        "settings": {"rlg.arw": 2e-4, "table.turns": 8, "site.zero_azimuth": 12.5, "board.seed": 3},
         "latitude": pytest.approx(math.radians(28.2), abs=1e-15),
         "estimator": "optimal", "samples": 48, "moving_points": 15, "dwell": None,
         "target_sigma": pytest.approx(10 * ARCSEC, rel=1e-12),
@@ -248,6 +248,47 @@ def test_ctrl_c_returns_130_after_the_procedure_saved_its_data(procs, tmp_path, 
     assert len(df.records) == 1 and df.events[-1]["reason"] == "interrupted"
 
 
+@pytest.mark.parametrize("argv", [["-v", "find"], ["find", "-v"]])
+def test_verbose_logs_the_find_anywhere_on_the_line(argv, capsys):
+    """-v before or after the subcommand: the find's steps on stderr (and nothing without)."""
+    rest = ["--sim", "--east", "42.75", "-N", "4"]
+    assert main(argv + rest) == 0
+    err = capsys.readouterr().err
+    assert "INFO host.session: dwell_start label=fine1" in err and "platform_move" in err
+    assert main(["find"] + rest) == 0
+    assert "INFO" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["find", "--sim", "--set", "nosuch.key=1"], "unknown override 'nosuch.key'"),
+    (["find", "--sim", "--set", "rlg.nosuch=1"], "unknown preset key 'rlg.nosuch'"),
+    (["find", "--sim", "--set", "rlg.arw=abc"], "rlg.arw: cannot parse 'abc'"),
+    (["find", "--sim", "--set", "rlg.arw=-1"], "arw must be >= 0"),
+    (["find", "--sim", "--set", "board.seed=1.5"], "board.seed: expected an integer"),
+    (["find", "--sim", "--set", "table.rate=true"], "table.rate: expected a number"),
+    (["find", "--sim", "--set", "site.latitude=95"], "latitude must be within"),
+    (["find", "--sim", "--preset", "nonexistent"], "unknown preset 'nonexistent'"),
+    (["sim-board", "--preset", "nonexistent"], "unknown preset 'nonexistent'"),
+    (["replay", "x.nfr", "--set", "a.b=1"], "unknown override 'a.b'"),
+])
+def test_bad_preset_settings(argv, message, procs, capsys):
+    """A preset value that is unknown, of the wrong type or out of range: exit 2 with one line
+    naming it, before any twin is built (the procedures are never called)."""
+    assert main(argv) == cli.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not procs.find.calls
+
+
+def test_preset_the_twin_cannot_be_built_from(capsys):
+    """Values each valid alone that the twin cannot be built from: exit 2, no traceback."""
+    argv = ["find", "--sim", "--east", "10", "-N", "4", "--set", "table.encoder_lines=3"]
+    assert main(argv) == cli.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "the twin cannot be built from this preset" in err and "power of two" in err
+    assert "Traceback" not in err
+
+
 def test_bug_gives_1_with_traceback(procs, capsys):
     procs.find.exc = ZeroDivisionError("oops")
     assert main(["find", "--sim"]) == errors.EXIT_INTERNAL
@@ -340,8 +381,25 @@ def test_json_conversions():
 def test_field_kinds():
     kinds = {"azimuth": "azimuth", "headings": "azimuth", "azimuth_sigma": "sigma", "sigma": "sigma",
              "rate_sigma": "rate", "rates": "rate", "adev": "rate", "latitude": "latitude",
-             "platform_angle": "angle", "duration": "seconds", "tau": "seconds", "samples": None}
+             "platform_angle": "angle", "duration": "seconds", "tau": "seconds",
+             "samples": "count", "bias_count": "count", "bias_phase": "count",
+             "decoder_errors": "count", "error_angle": "angle", "bias": "rate"}
     assert {k: output.field_kind(k) for k in kinds} == kinds
+
+
+def test_status_shows_counters_as_counts(capsys):
+    """A board's counters are counts in the text and in JSON, not rates (``bias_count`` and
+    ``decoder_errors.bias`` have "bias" in their names)."""
+    status = {"core": {"bias_count": 5_843_690_000, "bias_phase": 1234,
+                       "decoder_errors": {"bias": 3, "rlg": 0}},
+              "gyro_bias": 1e-7}
+    text = output.format_result("status", status)
+    assert "°/h" not in "".join(line for line in text.splitlines() if "gyro_bias" not in line)
+    assert "bias_count      5843690000" in text and "bias  3" in text
+    doc = output.to_json("status", status)
+    assert doc["core"]["bias_count"] == 5_843_690_000 and doc["core"]["bias_phase"] == 1234
+    assert doc["core"]["decoder_errors"] == {"bias": 3, "rlg": 0}
+    assert doc["gyro_bias_deg_h"] == pytest.approx(1e-7 * 180 / math.pi * 3600)
 
 
 def test_human_tables():

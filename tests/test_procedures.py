@@ -333,3 +333,22 @@ def test_find_plot_is_a_png(tmp_path):
     png = tmp_path / "find.png"
     procedures.find(sim=True, seed=1, east_angle=math.radians(42.75), plot=str(png))
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- allan on the wrong file -----------------------------------------------------------------
+
+def test_allan_refuses_one_direction_and_platform_moves(tmp_path, capsys):
+    """A recording shorter than a bias half cycle has no K (one table direction): a clear
+    FindFailed that says how long to record; a find's file spans platform moves: a
+    DataFileError, not an Allan deviation of a changing input."""
+    short = tmp_path / "short.nfr"
+    assert main(["record", "--sim", "--duration", "10", "--out", str(short)]) == 0
+    capsys.readouterr()
+    assert main(["allan", str(short)]) == FindFailed.exit_code
+    err = capsys.readouterr().err
+    assert "both directions" in err and "record at least one bias cycle" in err
+    moved = tmp_path / "find.nfr"
+    assert main(["find", "--sim", "--east", "42.75", "-N", "4", "--out", str(moved)]) == 0
+    capsys.readouterr()
+    assert main(["allan", str(moved)]) == 9
+    assert "the platform moved during it" in capsys.readouterr().err
