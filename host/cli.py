@@ -73,6 +73,34 @@ def _float(text):
     return value
 
 
+#: URL schemes of --device besides a serial device path (pyserial's own included).
+DEVICE_SCHEMES = ("ftdi", "socket", "rfc2217", "loop", "spy")
+
+
+def _device(text):
+    """A --device URL, checked for what can be checked before opening it: a known scheme, and
+    for ``socket://`` a host and a port in 1..65535."""
+    from urllib.parse import urlsplit
+    if "://" not in text and not text.startswith(("loop:", "spy:")):
+        return text                                   # a serial device path
+    scheme = text.split(":", 1)[0].lower()
+    if scheme not in DEVICE_SCHEMES:
+        raise argparse.ArgumentTypeError(
+            f"{text}: unknown scheme {scheme!r}; give ftdi://ftdi:231x/1, socket://HOST:PORT "
+            "or a serial device path such as /dev/ttyUSB0")
+    if scheme in ("socket", "rfc2217"):
+        try:
+            u = urlsplit(text)
+            port = u.port
+        except ValueError:
+            port = -1
+        if not u.hostname or port is None or not 1 <= port <= 65535:
+            raise argparse.ArgumentTypeError(
+                f"{text}: a {scheme} URL needs a host and a port in 1..65535, e.g. "
+                f"{scheme}://127.0.0.1:{DEFAULT_SIM_PORT}")
+    return text
+
+
 def _seconds(text):
     value = _float(text)
     if value <= 0:
@@ -183,7 +211,7 @@ def _parents():
 
     board = argparse.ArgumentParser(add_help=False)
     g = board.add_argument_group("board and twin")
-    g.add_argument("--device", metavar="URL",
+    g.add_argument("--device", metavar="URL", type=_device,
                    help="the board: ftdi://ftdi:231x/1, socket://HOST:PORT (nf-host sim-board) or a "
                         "serial device path; default $NF_DEVICE, else the first FTDI board found")
     g.add_argument("--sim", action="store_true", help="run against the simulated board, in-process")

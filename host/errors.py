@@ -121,7 +121,8 @@ class RecordLoss(DeviceFault):
 class DataFileError(NfError):
     """A data file is missing, unreadable or malformed."""
     exit_code = 9
-    hint = "check the file path and that it was written by nf-host record"
+    hint = ("check the path and that nf-host find or record wrote it; --recover reads what is "
+            "intact of a file that was cut off")
 
 
 class FindFailed(NfError):

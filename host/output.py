@@ -29,8 +29,7 @@ import enum
 import json
 import math
 import numbers
-
-import numpy as np
+import sys
 
 from .units import format_dms, format_arcsec, deg, arcsec, deg_per_h, wrap_2pi
 
@@ -88,9 +87,10 @@ def as_mapping(obj):
 
 def _plain(value):
     """numpy scalars and arrays, tuples -> Python numbers and lists."""
-    if isinstance(value, np.ndarray):
+    np = sys.modules.get("numpy")       # not imported for --help: without it there are none
+    if np is not None and isinstance(value, np.ndarray):
         return value.tolist()
-    if isinstance(value, np.generic):
+    if np is not None and isinstance(value, np.generic):
         return value.item()
     if isinstance(value, tuple) and not hasattr(value, "_asdict"):
         return list(value)

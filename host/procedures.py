@@ -554,7 +554,16 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
     dwells = _dwells_from_events(records, events, turns=preset_turns)
     fine = [d for d in dwells if d[0].startswith("fine")]
     if len(fine) < 2:
-        raise FindFailed(f"{file}: holds {len(fine)} complete fine dwells, a find needs 2")
+        made_by = header.get("command")
+        if made_by not in ("find", "campaign", "sweep"):
+            hint = (f"it was written by nf-host {made_by or '?'}, not by a find: for a "
+                    f"recording's noise run nf-host allan {file}")
+        else:
+            end = events[-1].get("reason") if events else None
+            hint = (f"the find ended ({end or 'the file was not closed'}) before its second fine "
+                    "dwell was complete: find again")
+        raise FindFailed(f"{file}: holds {len(fine)} complete fine dwells, a find needs 2",
+                         hint=hint)
     fine = fine[-2:]
     fine_start = next((ev for ev in reversed(events) if ev.get("type") == "dwell_start"
                        and ev.get("label") == fine[0][0]), None)

@@ -74,6 +74,19 @@ def test_top_level_help_version_and_no_subcommand(capsys):
     assert main([]) == cli.EXIT_USAGE
 
 
+def test_help_imports_no_numerics():
+    """``nf-host --help`` loads only the parser (0.14 s on the 2-core machine against 0.43 s
+    with numpy): nothing numeric is imported for it."""
+    code = ("import sys, contextlib, io\n"
+            "from host.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert main(['--help']) == 0 and main(['find', '--help']) == 0\n"
+            "print(sorted(m for m in ('numpy', 'scipy', 'matplotlib', 'sim', 'hdl') if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
 def test_python_m_host():
     proc = subprocess.run([sys.executable, "-m", "host", "find", "--help"], cwd=ROOT,
                           capture_output=True, text=True)
@@ -107,6 +120,11 @@ def test_python_m_host():
     (["load", "--board", "arty"], "invalid choice"),
     (["status", "--sim", "--device", "x"], "exclude each other"),
     (["frobnicate"], "invalid choice"),
+    (["status", "--device", "socket://127.0.0.1"], "needs a host and a port in 1..65535"),
+    (["status", "--device", "socket://127.0.0.1:99999"], "needs a host and a port in 1..65535"),
+    (["status", "--device", "socket://:5"], "needs a host and a port"),
+    (["find", "--latitude", "28", "--device", "socket://h:abc"], "needs a host and a port"),
+    (["status", "--device", "foo://bar"], "unknown scheme 'foo'"),
 ])
 def test_bad_arguments(argv, message, procs, capsys):
     assert main(argv) == cli.EXIT_USAGE

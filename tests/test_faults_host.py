@@ -195,7 +195,8 @@ def test_replay_of_an_interrupted_find(wired, monkeypatch, tmp_path, capsys):
     # replay says what is missing instead of returning a number
     capsys.readouterr()
     assert main(["replay", str(out)]) == FindFailed.exit_code
-    assert "1 complete fine dwells" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "1 complete fine dwells" in err and "before its second fine dwell was complete" in err
 
 
 @pytest.fixture(scope="module")

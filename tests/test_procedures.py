@@ -347,6 +347,8 @@ def test_allan_refuses_one_direction_and_platform_moves(tmp_path, capsys):
     assert main(["allan", str(short)]) == FindFailed.exit_code
     err = capsys.readouterr().err
     assert "both directions" in err and "record at least one bias cycle" in err
+    assert main(["replay", str(short)]) == FindFailed.exit_code     # a recording is no find
+    assert f"nf-host allan {short}" in capsys.readouterr().err
     moved = tmp_path / "find.nfr"
     assert main(["find", "--sim", "--east", "42.75", "-N", "4", "--out", str(moved)]) == 0
     capsys.readouterr()
