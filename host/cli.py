@@ -39,6 +39,12 @@ MAX_LATITUDE_DEG = 85.0
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 DEFAULT_SIM_PORT = 9400
+#: The longest plan (s) a find, campaign or sweep runs without --yes.
+LONGEST_UNASKED = 86400.0
+#: The find's default time budget, s (host.coarse.FIND_TIME, kept here for the parser), and the
+#: time it spends beside its fine dwells, about (the coarse find, the moves), s.
+FIND_BUDGET_S = 200.0
+FIND_OVERHEAD_S = 33.0
 #: Default of --sweep-step: the paper's linearity test, arc-minutes.
 DEFAULT_SWEEP_STEP_ARCMIN = 1.002
 
@@ -248,6 +254,8 @@ def _parents():
     g.add_argument("--east", metavar="DEG", type=_angle,
                    help="platform angle at which the sensitive axis points roughly east: skips the "
                         "coarse find")
+    g.add_argument("--yes", action="store_true",
+                   help=f"run a plan that takes longer than {LONGEST_UNASKED / 3600:g} h")
     return basic, out, board, out_file, find
 
 
@@ -344,7 +352,7 @@ exit status:
     p.add_argument("--duration", metavar="SECONDS", type=_seconds, help="recording time without FILE, s")
     p.add_argument("--angle", metavar="DEG", type=_angle, help="platform angle of the recording")
     p.add_argument("--recover", action="store_true", help="use the records before a damaged part of FILE")
-    p = add("status", "identify the board and show its status", [common, board])
+    p = add("status", "identify the board and show its status", [basic, board])   # draws nothing
     p.add_argument("--registers", action="store_true", help="also dump every register")
     p = add("load", "load a bitstream into the FPGA (openFPGALoader)", [basic])
     p.add_argument("bitstream", metavar="BITSTREAM", nargs="?",
@@ -377,6 +385,50 @@ def _version():
         return "unknown"
 
 
+def _plan(args):
+    """``(text, seconds)``: what a find, campaign or sweep is going to do and about how long it
+    takes (board time; revolutions of the preset's bias table, 360°/rate)."""
+    from sim.preset import load_preset, PresetError
+    try:
+        table = load_preset(args.preset or "paper", dict(args.settings or ())).table
+        rev_s, preset_turns = 2 * math.pi / table.rate, table.turns
+    except PresetError:
+        rev_s, preset_turns = 2.0, 8
+    runs = {"campaign": getattr(args, "runs", 1), "sweep": getattr(args, "count", 1)}.get(
+        args.command, 1)
+    whole = args.estimator != "optimal"
+    turns = (args.turns or preset_turns) if whole else 1     # of the coarse dwells
+    coarse = "" if args.east is not None else "a coarse find (2 positions), "
+    over = FIND_OVERHEAD_S - 20.0 + (0.0 if args.east is not None else 2 * 2 * turns * rev_s + 4)
+    if args.samples is not None or args.dwell is not None:
+        revs = args.samples if args.samples is not None else max(2, round(args.dwell / rev_s))
+        if whole:                       # whole bias cycles of 2*turns revolutions
+            revs = 2 * turns * max(1, round(revs / (2 * turns)))
+        each = revs * rev_s
+        unit = "revolutions" + (" in whole bias cycles" if whole else "")
+        fine = f"2 fine dwells of {revs} {unit} (~{each:.0f} s each)"
+        per = over + 2 * each
+    elif args.east is None and not whole:
+        fine, per = f"2 fine dwells of what is left of {FIND_BUDGET_S:.0f} s", FIND_BUDGET_S
+    else:
+        fine = "2 fine dwells of the preset's revolutions"
+        per = over + 2 * 48 * rev_s
+    stop = (f", ending once the 1σ reaches {args.target_sigma / math.pi * 180 * 3600:g}″"
+            if args.target_sigma is not None else "")
+    many = f"{runs} finds, each " if runs > 1 else ""
+    total = runs * per
+    return (f"{many}{coarse}{fine} at east and west{stop}: about {_duration(total)}"
+            + (" at most" if stop else ""), total)
+
+
+def _duration(seconds):
+    if seconds < 600:
+        return f"{seconds:.0f} s"
+    if seconds < 3 * 3600:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 def _validate(args):
     """Checks across arguments; calls the subcommand parser's error() (exit 2) on the first."""
     error = args._parser.error
@@ -398,6 +450,10 @@ def _validate(args):
             error("--duration, --angle and --out are for recording; FILE is already recorded")
         if args.file is None and args.duration is None:
             error("recording from the board needs --duration SECONDS (or give a FILE)")
+    if args.command in ("find", "campaign", "sweep"):
+        text, seconds = _plan(args)
+        if seconds > LONGEST_UNASKED and not args.yes:
+            error(f"{text}: longer than {LONGEST_UNASKED / 3600:g} h; give --yes to run it")
     settings, preset = getattr(args, "settings", None), getattr(args, "preset", None)
     if settings or preset is not None:
         from sim.preset import load_preset, PresetError     # every value checked before a
@@ -559,6 +615,8 @@ def main(argv=None):
     progress = Progress(enabled=False) if as_json else Progress()
     handler, old_level = _log_handler(args.verbose)
     restore_signals = _stop_on_signals()
+    if args.command in ("find", "campaign", "sweep") and not as_json:
+        print(f"{PROG}: plan: {_plan(args)[0]}", file=sys.stderr)
     try:
         try:
             fn = _target(*_TARGETS[args.command], args.command)

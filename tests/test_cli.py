@@ -125,6 +125,9 @@ def test_python_m_host():
     (["status", "--device", "socket://:5"], "needs a host and a port"),
     (["find", "--latitude", "28", "--device", "socket://h:abc"], "needs a host and a port"),
     (["status", "--device", "foo://bar"], "unknown scheme 'foo'"),
+    (["find", "--sim", "-N", "1000000000"], "longer than 24 h; give --yes"),
+    (["campaign", "--sim", "--runs", "1000", "--dwell", "100"], "give --yes"),
+    (["status", "--sim", "--plot", "st.png"], "unrecognized arguments: --plot"),
 ])
 def test_bad_arguments(argv, message, procs, capsys):
     assert main(argv) == cli.EXIT_USAGE
@@ -305,6 +308,22 @@ def test_preset_the_twin_cannot_be_built_from(capsys):
     err = capsys.readouterr().err
     assert "the twin cannot be built from this preset" in err and "power of two" in err
     assert "Traceback" not in err
+
+
+def test_the_plan_is_said_before_the_find(procs, capsys):
+    """One line on stderr before anything runs: the dwells in full revolutions (in whole bias
+    cycles for the paper's estimators) and the time; a plan of more than a day runs only with
+    --yes; --json prints none."""
+    procs.find.result = find_result()
+    assert main(["find", "--sim", "-N", "10"]) == 0
+    err = capsys.readouterr().err
+    assert "plan: a coarse find (2 positions), 2 fine dwells of 10 revolutions (~20 s each)" in err
+    assert main(["find", "--sim", "--dwell", "10", "--estimator", "moving"]) == 0
+    assert "16 revolutions in whole bias cycles" in capsys.readouterr().err
+    assert main(["find", "--sim", "-N", "1000000000", "--yes"]) == 0
+    assert len(procs.find.calls) == 3 and "about 1111111.1 h" in capsys.readouterr().err
+    assert main(["find", "--sim", "--json"]) == 0
+    assert "plan" not in capsys.readouterr().err
 
 
 def test_bug_gives_1_with_traceback(procs, capsys):
