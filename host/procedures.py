@@ -239,11 +239,32 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwel
                 for i, e in enumerate(coarse_estimates)]
     if board_seconds is not None:
         res["find_duration"] = board_seconds
+    res["summary"] = _summary(res, coarse)
     if session.truth:
         res["true_azimuth"] = session.truth["true_azimuth"]
         err = (sol.azimuth - session.truth["true_azimuth"] + math.pi) % _TWO_PI - math.pi
         res["error_angle"] = err
     return res
+
+
+def _summary(res, coarse):
+    """What the find did, in one line (platform angles in degrees, times in board seconds)."""
+    parts = []
+    if coarse is not None:
+        times = [p["duration"] for p in res.get("coarse_positions", ()) if p.get("duration")]
+        parts.append(f"coarse find at {len(coarse.angles)} positions"
+                     + (f" ({sum(times):.0f} s of dwell)" if times else ""))
+    angles = " and ".join(f"{math.degrees(h['platform_angle']) % 360:.2f}°" for h in res["headings"])
+    fine = f"fine find at platform {angles}"
+    revs, secs = res.get("revolutions_per_position"), res.get("position_duration")
+    if revs and secs:
+        fine += (f": {revs[0]} and {revs[1]} revolutions ({secs[0]:.0f} s and {secs[1]:.0f} s) "
+                 f"at {res['turns_each_way']} turns each way")
+    parts.append(fine)
+    text = ", then ".join(parts)
+    if res.get("find_duration") is not None:
+        text += f"; {res['find_duration']:.0f} s in all"
+    return text
 
 
 def _noise_summary(e, inst, clock_hz):
@@ -589,6 +610,7 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
         moving_points=moving_points, az0=az_hint)
     res = _result(sol, ests, angles, session, dwells=[d for _, d in fine], samples=smps)
     res["position_duration"] = [e.duration / clock for e in ests]
+    res["summary"] = _summary(res, None)
     if plot is not None:
         from .plots import plot_live_sigma
         plot_live_sigma(plot, _replay_trace(smps, ests, inst, estimator, moving_points, clock, lat),

@@ -34,6 +34,12 @@ def test_find_sim_json_against_truth_and_replay(tmp_path, capsys):
     code, again = _json(capsys, ["replay", str(raw), "--json"])
     assert code == 0, again
     assert again["azimuth_rad"] == pytest.approx(doc["azimuth_rad"], abs=1e-12)
+    # what the find did, in words, from its own figures
+    revs, secs = doc["revolutions_per_position"], doc["position_duration"]
+    assert doc["summary"].startswith("coarse find at 2 positions")
+    assert f"{revs[0]} and {revs[1]} revolutions ({secs[0]:.0f} s and {secs[1]:.0f} s)" in doc["summary"]
+    assert doc["summary"].endswith(f"; {doc['find_duration']:.0f} s in all")
+    assert again["summary"].startswith("fine find at platform")
 
 
 def test_find_over_loopback_tcp(capsys):

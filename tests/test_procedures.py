@@ -323,6 +323,9 @@ def test_unreachable_target_uses_full_dwells():
     # the optimal estimator), the reversal samples between them on top
     assert res["turns_each_way"] == FINE_TURNS
     assert res["revolutions_per_position"] == [12, 12]
+    # what the find did, in words
+    assert res["summary"].startswith("fine find at platform 42.75° and 222.75°: 12 and 12 "
+                                     f"revolutions (") and f"at {FINE_TURNS} turns each way" in res["summary"]
     assert all(12 + 12 // FINE_TURNS - 1 <= n <= 12 + 12 // FINE_TURNS + 1
                for n in res["samples_used"])
 
