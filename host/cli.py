@@ -234,19 +234,12 @@ def _parents():
 
     find = argparse.ArgumentParser(add_help=False)
     g = find.add_argument_group("find")
-    g.add_argument("--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR,
-                   help=f"rate estimator per position (default {DEFAULT_ESTIMATOR})")
     g.add_argument("-N", "--samples", metavar="N", type=_count,
                    help="samples (bias-table revolutions) per position")
     g.add_argument("--dwell", metavar="SECONDS", type=_seconds,
                    help="time per position, s (instead of -N)")
-    g.add_argument("-M", "--moving-points", metavar="M", type=_count,
-                   help="start points of the moving average, 1..N")
     g.add_argument("--target-sigma", metavar="ARCSEC", type=_sigma_arcsec,
                    help="stop a position's dwell once the live 1σ of the azimuth reaches this")
-    g.add_argument("--arw", metavar="DEG/√h", type=_arw,
-                   help="the gyro's angle random walk from a calibration (e.g. nf-host allan's "
-                        "arw), °/√h; default: measured on the find's own dwells")
     g.add_argument("--turns", metavar="N", type=_count,
                    help="bias-table revolutions each way during the fine dwells (BIAS_TURNS; "
                         "default 4 with optimal, whose coarse dwells run at 1; else the preset's, "
@@ -257,6 +250,24 @@ def _parents():
     g.add_argument("--yes", action="store_true",
                    help=f"run a plan that takes longer than {LONGEST_UNASKED / 3600:g} h")
     return basic, out, board, out_file, find
+
+
+def _estimate_parent(*, replay):
+    """The options of the estimate (find, campaign, sweep and replay); ``replay``: their
+    defaults are the data file's (the live find's)."""
+    estimate = argparse.ArgumentParser(add_help=False)
+    g = estimate.add_argument_group("estimate")
+    default = "the live find's, from the file" if replay else DEFAULT_ESTIMATOR
+    g.add_argument("--estimator", choices=ESTIMATORS, default=None if replay else DEFAULT_ESTIMATOR,
+                   help=f"rate estimator per position (default {default})")
+    g.add_argument("-M", "--moving-points", metavar="M", type=_count,
+                   help="start points of the moving average, 1..N"
+                        + (" (default the live find's)" if replay else ""))
+    g.add_argument("--arw", metavar="DEG/√h", type=_arw,
+                   help="the gyro's angle random walk from a calibration (e.g. nf-host allan's "
+                        "arw), °/√h; default: " + ("the live find's" if replay else
+                                                   "measured on the find's own dwells"))
+    return estimate
 
 
 _EPILOGS = {
@@ -275,9 +286,9 @@ _EPILOGS = {
   nf-host record --sim --duration 600 --out raw.nfr
   nf-host record --device ftdi://ftdi:231x/1 --angle 90 --duration 3600 --out hour.nfr""",
     "replay": """examples:
-  nf-host replay run.nfr
-  nf-host replay run.nfr --estimator optimal --json
-  nf-host replay --recover crashed.nfr -N 48 -M 15""",
+  nf-host replay run.nfr                         # as the live find did it
+  nf-host replay run.nfr --estimator moving -M 15 --json
+  nf-host replay --recover crashed.nfr --arw 0.0015""",
     "allan": """examples:
   nf-host allan hour.nfr --plot allan.png
   nf-host allan --sim --duration 3600 --out hour.nfr --json""",
@@ -318,6 +329,7 @@ exit status:
                         help="log more on stderr (-v info: what the procedure does, -vv debug: "
                              "register accesses, and the traceback of an error)")
     basic, common, board, out_file, find = _parents()
+    estimate, replayed = _estimate_parent(replay=False), _estimate_parent(replay=True)
     sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND")
 
     def add(name, help, parents):
@@ -327,11 +339,12 @@ exit status:
         return p
 
     add("find", "coarse find, then the two-position fine find: azimuth of the platform zero",
-        [common, board, out_file, find])
-    p = add("campaign", "repeat the find to measure its spread", [common, board, out_file, find])
+        [common, board, out_file, estimate, find])
+    p = add("campaign", "repeat the find to measure its spread",
+            [common, board, out_file, estimate, find])
     p.add_argument("--runs", type=_count, default=10, help="number of finds (default 10)")
     p = add("sweep", "finds at platform angles stepped across east (linearity)",
-            [common, board, out_file, find])
+            [common, board, out_file, estimate, find])
     p.add_argument("--step", metavar="ARCMIN", type=_step_arcmin, default=from_arcmin(DEFAULT_SWEEP_STEP_ARCMIN),
                    help=f"platform step between finds, arc-minutes (default {DEFAULT_SWEEP_STEP_ARCMIN})")
     p.add_argument("--count", type=_count, default=10, help="number of finds (default 10)")
@@ -339,7 +352,10 @@ exit status:
     p.add_argument("--duration", metavar="SECONDS", type=_seconds, required=True, help="how long, s")
     p.add_argument("--angle", metavar="DEG", type=_angle,
                    help="move the platform to this angle first (default: stay)")
-    p = add("replay", "recompute a find from a data file", [common, find])
+    p = add("replay", "recompute a find from a data file: as the live find did by default, or "
+                      "with another estimator, M or ARW calibration", [common, replayed])
+    # what shapes a live find's dwells has no meaning for recorded ones
+    p.set_defaults(samples=None, dwell=None, target_sigma=None, east=None, turns=None, yes=False)
     p.add_argument("file", metavar="FILE", help="data file written with --out")
     p.add_argument("--recover", action="store_true",
                    help="use the records before a truncation or damage instead of failing")
@@ -524,11 +540,9 @@ def _kwargs(args, progress):
         return {**_board_kwargs(args), "duration": args.duration, "angle": args.angle, "out": args.out,
                 **common}
     if c == "replay":
-        kw = {"file": args.file, "recover": args.recover, **_find_kwargs(args),
-              "latitude": args.latitude, "settings": dict(args.settings), **common}
-        del kw["east_angle"]                 # checked to be None: a replay moves no platform
-        del kw["turns"]                      # the file's: the bias cycle the records were taken at
-        return kw
+        return {"file": args.file, "recover": args.recover, "estimator": args.estimator,
+                "moving_points": args.moving_points, "arw": args.arw,
+                "latitude": args.latitude, "settings": dict(args.settings), **common}
     if c == "allan":
         board = _board_kwargs(args) if args.file is None else {}
         return {"file": args.file, "recover": args.recover, "duration": args.duration, "angle": args.angle,
@@ -620,7 +634,12 @@ def main(argv=None):
     try:
         try:
             fn = _target(*_TARGETS[args.command], args.command)
-            result = fn(**_kwargs(args, progress))
+            from .session import COMMAND_LINE
+            line = COMMAND_LINE.set([PROG, *(sys.argv[1:] if argv is None else argv)])
+            try:
+                result = fn(**_kwargs(args, progress))
+            finally:
+                COMMAND_LINE.reset(line)
         finally:
             progress.close()
         if as_json:

@@ -33,7 +33,7 @@ from .solvers import horizontal_earth_rate
 
 __all__ = ["COARSE_TURNS", "FINE_TURNS", "FIND_TIME", "COARSE_ANGLES", "COARSE_CYCLES",
            "coarse_find", "fine_samples_for_budget", "nearer_of_east_west", "coarse_azimuth",
-           "CoarseResult", "find_turns"]
+           "CoarseResult", "coarse_result", "find_turns"]
 
 #: Bias-table revolutions each way during the coarse find (BIAS_TURNS) with the optimal
 #: estimator: the shortest dwell that holds both directions.
@@ -109,14 +109,20 @@ def coarse_find(session, *, estimator, step):
                 session.event("dwell_repeated", label=label)
         dwells.append(d)
     step(len(COARSE_ANGLES), len(COARSE_ANGLES), "coarse find")
-    pairs = estimate_dwells(dwells, inst, estimator=estimator, m=None,
-                            clock_hz=session.clock_hz,
+    return coarse_result(dwells, inst, estimator=estimator, clock_hz=session.clock_hz,
+                         latitude=session.latitude)
+
+
+def coarse_result(dwells, inst, *, estimator, clock_hz, latitude):
+    """The :class:`CoarseResult` of the coarse positions' :class:`host.dwell.Dwell` (live, or
+    read back from a data file): one noise model pooled over them."""
+    pairs = estimate_dwells(dwells, inst, estimator=estimator, m=None, clock_hz=clock_hz,
                             labels=[f"coarse position {i + 1}" for i in range(len(dwells))])
     ests = [e for e, _ in pairs]
     smps = [s for _, s in pairs]
     angles = [platform_angle(s, plat_cpr=inst.plat_cpr) for s in smps]
-    az = coarse_azimuth([e.rate for e in ests], angles, latitude=session.latitude)
-    return CoarseResult(az, dwells, ests, smps, angles)
+    az = coarse_azimuth([e.rate for e in ests], angles, latitude=latitude)
+    return CoarseResult(az, list(dwells), ests, smps, angles)
 
 
 def nearer_of_east_west(az0, here):

@@ -122,11 +122,18 @@ def sigma_text(rad, *, decimals=1):
     return format_arcsec(float(rad), decimals=decimals) if _finite(rad) else "n/a"
 
 
+#: Lists longer than this show their first and last values in the human report.
+_LONGEST_LIST = 16
+
+
 def _human(name, value):
     value = _plain(value)
     if value is None:
         return "-"
     if isinstance(value, list):
+        if len(value) > _LONGEST_LIST:      # the whole list is in --json
+            return ("[" + ", ".join(_human(name, v) for v in value[:4]) + ", …, "
+                    + ", ".join(_human(name, v) for v in value[-4:]) + f"] ({len(value)} values)")
         return "[" + ", ".join(_human(name, v) for v in value) + "]"
     kind = field_kind(name)
     if _is_number(value):
@@ -150,22 +157,70 @@ def _human(name, value):
     return str(value)
 
 
-def _find_lines(res):
-    """The lines of one find's report (azimuth, its 1σ, headings at the fine positions)."""
-    lines = [f"azimuth of the platform zero  {azimuth_text(res.get('azimuth'))}"
-             f"  ±{sigma_text(res.get('azimuth_sigma'))} (1σ)"]
-    for i, h in enumerate(res.get("headings") or ()):
-        h = as_mapping(h) or {}
-        pos = h.get("position", i + 1)
-        at = f" (platform {azimuth_text(h['platform_angle'])})" if "platform_angle" in h else ""
-        lines.append(f"heading at position {pos}{at}  {azimuth_text(h.get('heading'))}"
-                     f"  ±{sigma_text(h.get('sigma'))}")
+def _find_lines(command, res):
+    """The head of one find's report: the azimuth with its 1σ and where the 1σ comes from (a
+    campaign: the mean of its finds, the 1σ of the mean); the summary in words."""
+    noise = as_mapping(res.get("noise")) or {}
+    if "runs" in res:
+        n = len(res["runs"])
+        head = (f"mean azimuth of the platform zero over {n} finds  "
+                f"{azimuth_text(res.get('azimuth'))}  ±{sigma_text(res.get('azimuth_sigma'))} "
+                f"(1σ of the mean, from the spread of the finds)")
+    else:
+        source = f"; noise {noise['source']}" if noise.get("source") else ""
+        head = (f"azimuth of the platform zero  {azimuth_text(res.get('azimuth'))}"
+                f"  ±{sigma_text(res.get('azimuth_sigma'))} (1σ{source})")
+    lines = [head]
+    if res.get("summary"):
+        lines.append(str(res["summary"]))
     return lines
+
+
+#: Per-position fields of a find and their column titles in the report's table of positions.
+_POSITION_COLUMNS = {"rates": "rate", "rate_sigmas": "rate_sigma", "samples_used": "samples_used",
+                     "samples_left_out": "samples_left_out", "left_out_reasons": "left_out",
+                     "revolutions_per_position": "revolutions", "cycles_per_position": "cycles",
+                     "position_duration": "duration"}
+
+
+def _table(rows, columns, titles=None):
+    """Lines of a table: ``rows`` of mappings, ``columns`` their keys (right-aligned, each cell
+    in the unit of its key)."""
+    titles = titles or {}
+    cells = [[_human(k, r.get(k)) for k in columns] for r in rows]
+    heads = [titles.get(k, k) for k in columns]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads)]
+    out = ["  " + "  ".join(h.rjust(w) for h, w in zip(heads, widths))]
+    out += ["  " + "  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in cells]
+    return out
+
+
+def _positions(res):
+    """Lines of the table of fine positions (platform angle, heading, rate and the dwell) and
+    the keys shown in it."""
+    headings = [as_mapping(h) or {} for h in res.get("headings") or ()]
+    n = len(headings)
+    keys = [k for k in _POSITION_COLUMNS if isinstance(_plain(res.get(k)), list)
+            and len(_plain(res[k])) == n]
+    rows = [{"position": h.get("position", i + 1), "platform_angle": h.get("platform_angle"),
+             "heading": h.get("heading"), "heading_sigma": h.get("sigma"),
+             **{k: _plain(res[k])[i] for k in keys}} for i, h in enumerate(headings)]
+    own = any(h.get("sigma") != res.get("azimuth_sigma") for h in headings)   # else the same
+    columns = ["position", "platform_angle", "heading", *(["heading_sigma"] if own else []), *keys]
+    titles = {"platform_angle": "platform", **_POSITION_COLUMNS}
+    return ["fine positions:"] + _table(rows, columns, titles), {"headings", *keys}
 
 
 def _is_column(value):
     value = _plain(value)
     return isinstance(value, list) and len(value) > 1 and all(_is_number(v) for v in value)
+
+
+def _is_table(items):
+    """A list of results with the same keys and no nested values: shown as a table."""
+    rows = [as_mapping(i) for i in items]
+    return (all(r is not None for r in rows) and len({tuple(r) for r in rows}) == 1
+            and not any(isinstance(_plain(v), (list, dict)) for r in rows for v in r.values()))
 
 
 def format_result(command, result, *, counts=False):
@@ -177,20 +232,26 @@ def format_result(command, result, *, counts=False):
     lines = []
     done = set()
     if "azimuth" in res:
-        lines += _find_lines(res)
-        done |= {"azimuth", "azimuth_sigma", "headings"}
+        lines += _find_lines(command, res)
+        done |= {"azimuth", "azimuth_sigma", "summary"}
+        if res.get("headings"):
+            more, keys = _positions(res)
+            lines += more
+            done |= keys
     for key, value in res.items():
         items = _plain(value)
         if key in done or not isinstance(items, list) or not items or as_mapping(items[0]) is None:
             continue
         done.add(key)
-        lines.append(f"{key}:")
+        lines.append(f"{key.replace('_', ' ')}:" if key in _TABLE_TITLES else f"{key}:")
+        if _is_table(items):
+            lines += _table([as_mapping(i) for i in items], list(as_mapping(items[0])),
+                            {"platform_angle": "platform"})
+            continue
         for i, item in enumerate(items, 1):
             sub = as_mapping(item) or {}
             if "azimuth" in sub:
-                rest = ", ".join(f"{k} {_human(k, v)}" for k, v in sub.items()
-                                 if k not in ("azimuth", "azimuth_sigma", "headings")
-                                 and not isinstance(_plain(v), (list, dict)))
+                rest = ", ".join(f"{k} {_human(k, sub[k])}" for k in _RUN_FIELDS if k in sub)
                 lines.append(f"  {i:3d}  {azimuth_text(sub['azimuth'])}"
                              f"  ±{sigma_text(sub.get('azimuth_sigma'))}" + (f"  ({rest})" if rest else ""))
             else:
@@ -214,8 +275,24 @@ def format_result(command, result, *, counts=False):
                 lines += ["  " + line for line in format_result(
                     command, sub, counts=counts or field_kind(key) == "count").splitlines()]
             else:
-                lines.append(f"{key.ljust(width)}  {_human('count' if counts else key, value)}")
+                note = f"  ({_NOTES[key]})" if key in _NOTES else ""
+                lines.append(f"{key.ljust(width)}  {_human('count' if counts else key, value)}{note}")
     return "\n".join(lines)
+
+
+#: What a campaign's report says of each of its finds (besides the azimuth and its 1σ; the
+#: whole of each is in ``--json``).
+_RUN_FIELDS = ("error_angle", "gyro_bias", "find_duration")
+#: Lists of results shown under a title in words.
+_TABLE_TITLES = {"coarse_positions"}
+#: What a field of a result means, said after its value in the report.
+_NOTES = {
+    "live_sigma": "the live 1σ of the azimuth at each point a fine dwell could end; the last "
+                  "is the final 1σ",
+    "spread_sigma": "standard deviation of the finds' azimuths: the spread of one find",
+    "rms_reported_sigma": "rms of the 1σ each find reported, to compare with the spread",
+    "coarse_azimuth": "the coarse find's, the bias taken as 0",
+}
 
 
 # --- JSON ----------------------------------------------------------------------------------

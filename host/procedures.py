@@ -21,14 +21,15 @@ import numpy as np
 
 from . import interrupt
 from .board import open_board
-from .errors import NfError, UsageError, FindFailed, LinkLost, NoBoard
+from .errors import NfError, UsageError, FindFailed, LinkLost, NoBoard, DataFileError
 from . import estimators as est
 from .samples import cycle_length, calibrate_k, platform_angle
 from .solvers import two_position, joint_solve, joint_sigma, horizontal_earth_rate
-from .coarse import find_turns, coarse_find, fine_samples_for_budget, nearer_of_east_west
+from .coarse import (find_turns, coarse_find, coarse_result, fine_samples_for_budget,
+                     nearer_of_east_west)
 from .session import Instrument, Session, open_session, _check_latitude
 from .dwell import (MIN_SAMPLES, Dwell, _samples, _apply, _estimate, _cycles, _dwell,
-                    estimate_dwells, whole_cycles_for)
+                    estimate_dwells, whole_cycles_for, _ends_here)
 from .noise import MIN_STOP_DOF, residual_stats, upper_factor
 
 __all__ = ["Instrument", "find", "campaign", "sweep", "record", "replay", "status", "allan", "load",
@@ -203,7 +204,7 @@ def compare_estimators(session, dwells, angles, *, az0, moving_points=None):
 
 def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwells=None,
             samples=None, live=None, coarse_estimates=None):
-    clock = session.clock_hz if session.board is not None else None
+    clock = session.clock_hz
     res = {
         "azimuth": sol.azimuth,
         "azimuth_sigma": sol.sigma_azimuth,
@@ -215,6 +216,7 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwel
         "left_out_reasons": [", ".join(f"{k} {v}" for k, v in e.left_out_reasons.items())
                              or "none" for e in ests],
         "rates": [e.rate for e in ests],
+        "rate_sigmas": [e.sigma for e in ests],
         "gyro_bias": sol.bias,
         "latitude": session.latitude,
         "turns_each_way": session.inst.turns,
@@ -345,15 +347,49 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
         inst, latitude=session.latitude, clock_hz=session.clock_hz,
         fine=session.last_dwells, coarse=c.dwells if c is not None else (), estimator=estimator,
         moving_points=moving_points, az0=az0)
-    return _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
-                   dwells=session.last_dwells, samples=smps, live=session.live,
-                   coarse_estimates=coarse_ests)
+    res = _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
+                  dwells=session.last_dwells, samples=smps, live=session.live,
+                  coarse_estimates=coarse_ests)
+    session.event("result", azimuth=res["azimuth"], azimuth_sigma=res["azimuth_sigma"],
+                  find_duration=res["find_duration"])
+    return res
 
 
-def _samples_of(samples, dwell):
+def _samples_of(samples, dwell, inst):
+    """Full revolutions per fine position: ``samples``, or ``dwell`` seconds in revolutions of
+    the bias table at its rate (None: the find's time budget, or the preset's)."""
     if dwell is not None:
-        return max(2, round(dwell / 2.0))
+        return max(2, round(dwell / inst.revolution_time))
     return samples
+
+
+def _find_config(*, estimator, samples, dwell, moving_points, target_sigma, east_angle, arw,
+                 turns, **more):
+    """``config(instrument)`` for the data file's header: the find's options as given and as
+    resolved on the instrument (SI: rad, s; ``arw`` rad/√s; None: not given, the default)."""
+    def config(inst):
+        coarse_turns, fine_turns = find_turns(estimator, turns, inst.turns)
+        revs = _samples_of(samples, dwell, inst)
+        whole = whole_cycles_for(estimator)
+        return {
+            "options": {"estimator": estimator, "samples": samples, "dwell": dwell,
+                        "moving_points": moving_points, "target_sigma": target_sigma,
+                        "east_angle": east_angle, "arw": arw, "turns": turns, **more},
+            "resolved": {
+                "estimator": estimator, "moving_points": moving_points,
+                "coarse_find": east_angle is None,
+                "revolutions_per_position": (2 * fine_turns * _cycles(revs, inst) if whole
+                                             and revs else revs),
+                "cycles_per_position": (_cycles(revs, inst) if whole and revs else None),
+                "whole_cycles": whole,
+                "coarse_turns": coarse_turns if east_angle is None else None,
+                "fine_turns": fine_turns,
+                "revolution_time": inst.revolution_time,
+                "noise": "calibration (--arw)" if arw else "measured on the find's dwells"},
+            "note": ("revolutions_per_position None: what the find's time budget leaves after "
+                     "the coarse find; each dwell_start event says the revolutions it planned"),
+        }
+    return config
 
 
 def _finish(session, exc):
@@ -407,10 +443,13 @@ def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latit
         raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude, out=out, command="find", progress=progress,
-                     arw=arw)
+                     arw=arw, config=_find_config(
+                         estimator=estimator, samples=samples, dwell=dwell,
+                         moving_points=moving_points, target_sigma=target_sigma,
+                         east_angle=east_angle, arw=arw, turns=turns))
     exc = None
     try:
-        res = _run_find(s, estimator=estimator, samples=_samples_of(samples, dwell),
+        res = _run_find(s, estimator=estimator, samples=_samples_of(samples, dwell, s.inst),
                         moving_points=moving_points, east_angle=east_angle, progress=progress,
                         target_sigma=target_sigma, turns=turns)
         s.board.bias_stop()
@@ -438,15 +477,20 @@ def _safe_stop(session):
 def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, settings=None,
              latitude=None, estimator="optimal", samples=None, moving_points=None, dwell=None,
              target_sigma=None, east_angle=None, arw=None, turns=None, out=None, plot=None, progress=None):
-    """``runs`` finds in a row on one board; each run's azimuth and the scatter (paper Fig. 3)."""
+    """``runs`` finds in a row on one board (paper Fig. 3): each run's result; their mean
+    azimuth with the 1σ of the mean (from their spread); the spread (standard deviation of
+    one find) and the rms of the 1σ the finds reported."""
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude, out=out, command="campaign", progress=progress,
-                     arw=arw)
+                     arw=arw, config=_find_config(
+                         estimator=estimator, samples=samples, dwell=dwell,
+                         moving_points=moving_points, target_sigma=target_sigma,
+                         east_angle=east_angle, arw=arw, turns=turns, runs=runs))
     exc = None
     try:
         results = []
         for i in range(runs):
-            results.append(_run_find(s, estimator=estimator, samples=_samples_of(samples, dwell),
+            results.append(_run_find(s, estimator=estimator, samples=_samples_of(samples, dwell, s.inst),
                                      moving_points=moving_points, east_angle=east_angle,
                                      progress=progress, target_sigma=target_sigma,
                                      turns=turns))
@@ -454,8 +498,12 @@ def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, setting
         az = np.array([r["azimuth"] for r in results])
         mean = math.atan2(np.sin(az).mean(), np.cos(az).mean()) % _TWO_PI
         dev = (az - mean + math.pi) % _TWO_PI - math.pi
+        spread = float(np.std(dev, ddof=1)) if runs > 1 else None
+        reported = np.array([r["azimuth_sigma"] for r in results], float)
         out_res = {"runs": results, "azimuth": mean,
-                   "azimuth_sigma": float(np.std(dev, ddof=1)) if runs > 1 else None}
+                   "azimuth_sigma": spread / math.sqrt(runs) if spread is not None else None,
+                   "spread_sigma": spread,
+                   "rms_reported_sigma": float(np.sqrt(np.mean(reported ** 2)))}
         if s.truth:
             out_res["true_azimuth"] = s.truth["true_azimuth"]
         out_res["link"] = _link_summary(s)
@@ -493,7 +541,8 @@ def record(*, duration, angle=None, out, device=None, sim=False, preset=None, se
     if out is None:
         raise UsageError("record needs --out FILE")
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
-                     latitude=latitude if latitude is not None else 0.0, out=out, command="record")
+                     latitude=latitude if latitude is not None else 0.0, out=out, command="record",
+                     config=lambda inst: {"options": {"duration": duration, "angle": angle}})
     exc = None
     try:
         b = s.board
@@ -548,18 +597,32 @@ def _input_rate(records, inst, clock_hz):
     return t, a / d
 
 
-def replay(*, file, recover=False, estimator="optimal", samples=None, moving_points=None,
-           dwell=None, target_sigma=None, east_angle=None, latitude=None, settings=None,
-           arw=None, plot=None, progress=None):
-    """Re-process a data file's fine-find dwells with any estimator (``plot``: the σ of the
-    azimuth against time over the dwells, as the live σ of a find)."""
+def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=None,
+           settings=None, arw=None, plot=None, progress=None):
+    """Recompute a find from its data file: the last fine pair with the coarse positions before
+    it, in one weighted solve, and the live 1σ as the find had it. By default as the live find
+    did it (the estimator, M and ``--arw`` calibration of the header's ``config``); any of them
+    can be changed. ``settings``: overrides of the header's preset (the instrument);
+    ``plot``: the live 1σ and the result, as a find's."""
     from .datafile import read_datafile
-    from sim.preset import Preset
+    from sim.preset import with_overrides, PresetError
     data = read_datafile(file, recover=recover)
     header, records, events = data.header, data.records, data.events
-    preset = Preset.from_dict(header["preset"]) if header.get("preset") else None
-    if preset is None:
-        raise NfError(f"{file}: no preset in the header; cannot interpret the records")
+    if not header.get("preset"):
+        raise DataFileError(f"{file}: no preset in the header; cannot interpret the records")
+    try:
+        preset = with_overrides(header["preset"], settings)
+    except PresetError as exc:
+        raise UsageError(f"{exc} (see docs/presets.md)") from None
+    live_options = ((header.get("config") or {}).get("options") or {})
+    if estimator is None:
+        estimator = live_options.get("estimator") or "optimal"
+    if estimator not in est.ESTIMATORS:
+        raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
+    if moving_points is None:
+        moving_points = live_options.get("moving_points")
+    if arw is None:
+        arw = live_options.get("arw")
     inst = Instrument.from_preset(preset, arw=arw)
     preset_turns = inst.turns
     turns = [ev.get("turns") for ev in events if ev.get("type") == "bias_turns"]
@@ -572,7 +635,34 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
         raise UsageError("the file has no latitude; give --latitude")
     lat = _check_latitude(lat)
     clock = _clock_of(header, preset)
-    dwells = _dwells_from_events(records, events, turns=preset_turns)
+    fine, coarse, plan, done = _last_find(file, header, events,
+                                          _dwells_from_events(records, events, turns=preset_turns))
+    session = Session(None, inst, latitude=lat, clock_hz=clock,
+                      truth=(header.get("metadata") or {}).get("truth"))
+    c = (coarse_result(coarse, inst, estimator=estimator, clock_hz=clock, latitude=lat)
+         if coarse else None)
+    # the branch: the azimuth the find steered by (position 1 may be west), else east first
+    az_hint = plan.get("azimuth") if plan else None
+    sol, ests, angles, smps, coarse_ests = _final_solve(
+        inst, latitude=lat, clock_hz=clock, fine=fine, coarse=coarse, estimator=estimator,
+        moving_points=moving_points, az0=az_hint)
+    az0 = az_hint if az_hint is not None else (math.pi / 2 - angles[0]) % _TWO_PI
+    p1 = plan.get("p1") if plan and plan.get("p1") is not None else angles[0]
+    live = _replay_live(session, fine, c, estimator=estimator, m=moving_points, az0=az0, p1=p1,
+                        target=live_options.get("target_sigma"))
+    res = _result(sol, ests, angles, session, coarse=c, dwells=fine, samples=smps, live=live,
+                  coarse_estimates=coarse_ests,
+                  board_seconds=(done or {}).get("find_duration"))
+    if plot is not None:
+        from .plots import plot_live_sigma
+        plot_live_sigma(plot, live.trace, target=live.target, result=res)
+    return res
+
+
+def _last_find(file, header, events, dwells):
+    """The last find of a data file: ``(fine pair, coarse dwells before it, its fine_find
+    event, its result event)`` (the dwells as :class:`host.dwell.Dwell`; events as dicts or
+    None); FindFailed with a hint when the file holds no complete fine pair."""
     fine = [d for d in dwells if d[0].startswith("fine")]
     if len(fine) < 2:
         made_by = header.get("command")
@@ -586,9 +676,6 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
         raise FindFailed(f"{file}: holds {len(fine)} complete fine dwells, a find needs 2",
                          hint=hint)
     fine = fine[-2:]
-    fine_start = next((ev for ev in reversed(events) if ev.get("type") == "dwell_start"
-                       and ev.get("label") == fine[0][0]), None)
-    # the coarse dwells of the same find (those before its fine pair)
     first_fine = next(i for i, d in enumerate(dwells) if d is fine[0])
     coarse, seen = [], set()
     for d in reversed(dwells[:first_fine]):
@@ -598,41 +685,36 @@ def replay(*, file, recover=False, estimator="optimal", samples=None, moving_poi
         if base not in seen:
             seen.add(base)
             coarse.insert(0, d)
-    session = Session(None, inst, latitude=lat,
-                      truth=(header.get("metadata") or {}).get("truth"))
-    # the branch: the azimuth the find steered by (position 1 may be west), else east first
-    plan = [ev for ev in events[:events.index(fine_start)]
-            if ev.get("type") == "fine_find"] if fine_start is not None else []
-    az_hint = plan[-1].get("azimuth") if plan else None
-    sol, ests, angles, smps, _ = _final_solve(
-        inst, latitude=lat, clock_hz=clock, fine=[d for _, d in fine],
-        coarse=[d for _, d in coarse], estimator=estimator,
-        moving_points=moving_points, az0=az_hint)
-    res = _result(sol, ests, angles, session, dwells=[d for _, d in fine], samples=smps)
-    res["position_duration"] = [e.duration / clock for e in ests]
-    res["summary"] = _summary(res, None)
-    if plot is not None:
-        from .plots import plot_live_sigma
-        plot_live_sigma(plot, _replay_trace(smps, ests, inst, estimator, moving_points, clock, lat),
-                        result=res)
-    return res
+    starts = [i for i, ev in enumerate(events) if ev.get("type") == "dwell_start"
+              and ev.get("label") == fine[0][0]]
+    ends = [i for i, ev in enumerate(events) if ev.get("type") == "dwell_end"
+            and ev.get("label") == fine[1][0]]
+    plan = next((ev for ev in reversed(events[:starts[-1]]) if ev.get("type") == "fine_find"),
+                None) if starts else None
+    done = next((ev for ev in events[ends[-1]:] if ev.get("type") == "result"),
+                None) if ends else None
+    return [d for _, d in fine], [d for _, d in coarse], plan, done
 
 
-def _replay_trace(smps, ests, inst, estimator, m, clock, lat):
-    """The σ of the azimuth after each sample of the two dwells, as :class:`_LiveSigma` had it."""
-    omega_h = horizontal_earth_rate(lat)
-    trace = []
-    for pos, smp in enumerate(smps):
-        for n in range(2, len(smp) + 1):
-            try:
-                e = _apply(smp[:n], inst, estimator=estimator, m=m, clock_hz=clock,
-                           k=ests[0].k, pool=[residual_stats(smps[0])] if pos else [])
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-            other = e.sigma if pos == 0 else ests[0].sigma
-            t = int(smp.records["t_mark"][n]) / clock
-            trace.append((t, math.hypot(e.sigma, other) / (2 * omega_h), pos + 1))
-    return trace
+def _replay_live(session, fine, coarse, *, estimator, m, az0, p1, target):
+    """The live 1σ of a recorded find (:class:`_LiveSigma`), fed the fine dwells' samples
+    revolution by revolution as the find received them."""
+    inst = session.inst
+    whole = whole_cycles_for(estimator)
+    live = _LiveSigma(session, estimator=estimator, m=m, target=target, progress=None, total=0,
+                      az0=az0, p1=p1,
+                      extra=[] if coarse is None else list(zip(coarse.angles, coarse.samples)))
+    if coarse is not None:
+        live.pool = [residual_stats(x) for x in coarse.samples]
+    period = cycle_length(inst.turns)
+    for i, d in enumerate(fine):
+        e, smp = _estimate(d, inst, estimator=estimator, m=m, clock_hz=session.clock_hz,
+                           label=f"fine position {i + 1}")
+        for n in range(1, len(smp) + 1):
+            live(smp[:n], n, _ends_here(smp.s, n, period=period, whole_cycles=whole))
+        if i == 0:
+            live.first_done(e, smp)
+    return live
 
 
 def _clock_of(header, preset):
@@ -711,8 +793,12 @@ def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, 
     ``step_angle`` each time; the measured heading at position 1 against the step number."""
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude, out=out, command="sweep", progress=progress,
-                     arw=arw)
-    n = _samples_of(samples, dwell)
+                     arw=arw, config=_find_config(
+                         estimator=estimator, samples=samples, dwell=dwell,
+                         moving_points=moving_points, target_sigma=target_sigma,
+                         east_angle=east_angle, arw=arw, turns=turns, step_angle=step_angle,
+                         count=count))
+    n = _samples_of(samples, dwell, s.inst)
     exc = None
     try:
         first = _run_find(s, estimator=estimator, samples=n, moving_points=moving_points,

@@ -1,6 +1,7 @@
 """A board opened for the procedures: what the host knows of the instrument (from the preset), the
 latitude, the data file the records go to as they arrive, and, under ``--sim``, the twin's truth."""
 
+import contextvars
 import logging
 import math
 from dataclasses import dataclass
@@ -11,7 +12,11 @@ from .board import open_board, PlatformProfile
 from .errors import UsageError
 from .solvers import MAX_LATITUDE
 
-__all__ = ["Instrument", "Session", "open_session"]
+__all__ = ["Instrument", "Session", "open_session", "COMMAND_LINE"]
+
+#: The ``nf-host`` command line that runs the procedures (a list of words; None when they are
+#: called from a script): data files record it in their header's ``config``.
+COMMAND_LINE = contextvars.ContextVar("nf_command_line", default=None)
 
 _TWO_PI = 2 * math.pi
 _log = logging.getLogger("host.session")
@@ -37,6 +42,8 @@ class Instrument:
     #: measured on the find's own dwells (:mod:`host.noise`). Never the twin's preset: a real
     #: gyro's ARW is not known in advance, and the 1σ must say what the data show.
     arw: float = 0.0
+    #: time of one bias-table revolution at its rate, s (the grain of ``--dwell``)
+    revolution_time: float = 2.0
 
     @classmethod
     def from_preset(cls, preset, *, arw=None):
@@ -47,7 +54,8 @@ class Instrument:
                    bias_cpr=t.counts_per_rev, turns=t.turns, plat_cpr=p.counts_per_rev,
                    steps_per_count=p.steps_per_rev / p.counts_per_rev,
                    move_time=preset.procedure.platform_move_time,
-                   samples=preset.procedure.samples_per_position, arw=float(arw or 0.0))
+                   samples=preset.procedure.samples_per_position, arw=float(arw or 0.0),
+                   revolution_time=_TWO_PI / t.rate)
 
     def profile(self):
         """A platform profile that turns 180° in about ``move_time``: 1/8 of it ramping each way."""
@@ -64,8 +72,10 @@ class Session:
     """An open board with what the procedures need: instrument description, latitude, the data
     file, the records received, and (under ``--sim``) the twin's truth."""
 
-    def __init__(self, board, instrument, *, latitude, truth=None, writer=None, progress=None):
+    def __init__(self, board, instrument, *, latitude, truth=None, writer=None, progress=None,
+                 clock_hz=None):
         self.board = board
+        self._clock_hz = clock_hz       # without a board (a replay): the file's clock, Hz
         self.inst = instrument
         self.latitude = latitude
         self.truth = truth
@@ -76,7 +86,7 @@ class Session:
 
     @property
     def clock_hz(self):
-        return self.board.clock_hz
+        return self._clock_hz if self.board is None else self.board.clock_hz
 
     def take(self):
         """Records queued by the link since the last call: saved first, then kept."""
@@ -147,9 +157,11 @@ class Session:
 
 
 def open_session(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
-                 out=None, command="find", progress=None, arw=None):
+                 out=None, command="find", progress=None, arw=None, config=None):
     """Open the board (real or ``--sim``) and the data file; ``arw``: a calibrated angle
-    random walk, rad/sqrt(s) (None: measured on the find's dwells)."""
+    random walk, rad/sqrt(s) (None: measured on the find's dwells); ``config(instrument)``:
+    the run's options and resolved configuration for the data file's header (with the command
+    line, :data:`COMMAND_LINE`)."""
     from sim.preset import load_preset
     truth = None
     overrides = dict(settings or {})
@@ -174,13 +186,15 @@ def open_session(*, device=None, sim=False, preset=None, seed=None, settings=Non
                              hint="give it in degrees, e.g. --latitude 28.2 (north positive)")
         latitude = _check_latitude(latitude)
         board = open_board(device)
+    inst = Instrument.from_preset(the_preset, arw=arw)
     writer = None
     if out is not None:
         from .datafile import DataWriter
+        conf = {"command_line": COMMAND_LINE.get(), **(config(inst) if config else {})}
         writer = DataWriter(out, command=command, preset=the_preset.to_dict(),
                             board=board.status() if hasattr(board, "status") else None,
-                            latitude=latitude, metadata={"truth": truth} if truth else None)
-    inst = Instrument.from_preset(the_preset, arw=arw)
+                            latitude=latitude, metadata={"truth": truth} if truth else None,
+                            config=conf)
     return Session(board, inst, latitude=latitude, truth=truth, writer=writer, progress=progress)
 
 

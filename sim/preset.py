@@ -18,7 +18,7 @@ from sim.physics.rlg import RlgParams
 from sim.physics.table import TableParams
 
 __all__ = ["PresetError", "SiteParams", "BoardParams", "ProcedureParams", "Preset", "load_preset",
-           "available_presets", "UNITS", "PRESET_DIR"]
+           "with_overrides", "available_presets", "UNITS", "PRESET_DIR"]
 
 _DEG = math.pi / 180.0
 _ARCSEC = _DEG / 3600.0
@@ -255,7 +255,13 @@ def load_preset(name_or_path, overrides=None):
     a string (parsed as a TOML value: ``"1.5e-4"``, ``"8"``, ``"[[1, 0.5, 30]]"``). Unknown
     names, keys or bad values raise :class:`PresetError`.
     """
-    data = _load_user(name_or_path)
+    return with_overrides(_load_user(name_or_path), overrides)
+
+
+def with_overrides(data, overrides):
+    """The preset of ``data`` (the layout of :meth:`Preset.to_dict`, e.g. a data file's header)
+    with ``overrides`` (as :func:`load_preset`'s) applied; :class:`PresetError` on a bad one."""
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in dict(data).items()}
     for dotted, value in (overrides or {}).items():
         section, _, key = str(dotted).partition(".")
         if section not in _SECTIONS or not key:

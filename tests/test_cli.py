@@ -350,8 +350,11 @@ def test_human_output(procs, capsys):
     assert main(["find", "--sim"]) == 0
     out = capsys.readouterr().out
     assert "azimuth of the platform zero  359°30′00.0″  ±10.0″ (1σ)" in out
-    assert "heading at position 1  90°15′00.0″  ±10.0″" in out
-    assert "heading at position 2  270°15′00.0″  ±11.0″" in out
+    lines = out.splitlines()
+    at = lines.index("fine positions:")
+    assert lines[at + 1].split() == ["position", "platform", "heading", "heading_sigma"]
+    assert lines[at + 2].split() == ["1", "-", "90°15′00.0″", "10.0″"]
+    assert lines[at + 3].split() == ["2", "-", "270°15′00.0″", "11.0″"]
     assert "28.2000°" in out and "200 s" in out
 
 

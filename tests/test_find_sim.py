@@ -39,7 +39,12 @@ def test_find_sim_json_against_truth_and_replay(tmp_path, capsys):
     assert doc["summary"].startswith("coarse find at 2 positions")
     assert f"{revs[0]} and {revs[1]} revolutions ({secs[0]:.0f} s and {secs[1]:.0f} s)" in doc["summary"]
     assert doc["summary"].endswith(f"; {doc['find_duration']:.0f} s in all")
-    assert again["summary"].startswith("fine find at platform")
+    # the replay reproduces the live result, the live 1σ included (the link is the live run's)
+    assert {k: v for k, v in again.items() if k not in ("command", "link")} == \
+        {k: v for k, v in doc.items() if k not in ("command", "link")}
+    config = data.header["config"]
+    assert config["command_line"][:2] == ["nf-host", "find"]
+    assert config["options"]["estimator"] == "optimal" and config["resolved"]["fine_turns"] == 4
 
 
 def test_find_over_loopback_tcp(capsys):
@@ -63,3 +68,31 @@ def test_find_over_loopback_tcp(capsys):
     sigma_deg = doc["azimuth_sigma_arcsec"] / 3600
     assert sigma_deg < 40 / 3600
     assert abs((doc["azimuth_deg"] - 47.25 + 180) % 360 - 180) < 5 * sigma_deg
+
+
+def test_replay_by_default_as_the_live_find_and_one_layout(tmp_path, capsys):
+    """A find with the paper's estimator: its file's header says so, the replay uses it by
+    default (and says the same, in the same layout); another estimator is one option away."""
+    raw = tmp_path / "moving.nfr"
+    argv = ["find", "--sim", "--seed", "4", "--estimator", "moving", "-M", "3", "-N", "16",
+            "--out", str(raw)]
+    assert main(argv) == 0
+    live = capsys.readouterr().out
+    assert main(["replay", str(raw)]) == 0
+    again = capsys.readouterr().out
+    cut = lambda text: text.split("\nlink:")[0].rstrip()    # the link's counters: the live run's
+    assert cut(again) == cut(live)
+    assert any(line.split() == ["estimator", "moving"] for line in live.splitlines())
+    assert read_datafile(raw).header["config"]["resolved"]["cycles_per_position"] == 1
+    code, other = _json(capsys, ["replay", str(raw), "--estimator", "ordinary", "--json"])
+    assert code == 0 and other["estimator"] == "ordinary"
+
+
+def test_dwell_seconds_in_revolutions_of_the_presets_table(tmp_path, capsys):
+    """``--dwell`` counts the bias table's revolutions at the preset's rate (here 90°/s: 4 s)."""
+    raw = tmp_path / "slow.nfr"
+    code, doc = _json(capsys, ["find", "--sim", "--seed", "2", "--set", "table.rate=90",
+                               "--dwell", "40", "--json", "--out", str(raw)])
+    assert code == 0, doc
+    assert doc["revolutions_per_position"] == [10, 10]
+    assert read_datafile(raw).header["config"]["resolved"]["revolutions_per_position"] == 10
