@@ -264,8 +264,8 @@ def _estimate_parent(*, replay):
                    help="start points of the moving average, 1..N"
                         + (" (default the live find's)" if replay else ""))
     g.add_argument("--arw", metavar="DEG/√h", type=_arw,
-                   help="the gyro's angle random walk from a calibration (e.g. nf-host allan's "
-                        "arw), °/√h; default: " + ("the live find's" if replay else
+                   help="the gyro's angle random walk from a calibration (e.g. read off "
+                        "nf-host allan's τ^-1/2 slope), °/√h; default: " + ("the live find's" if replay else
                                                    "measured on the find's own dwells"))
     return estimate
 

@@ -749,15 +749,19 @@ def _dwells_from_events(records, events, *, turns):
 
 def allan(*, file=None, recover=False, duration=None, angle=None, out=None, device=None, sim=False,
           preset=None, seed=None, settings=None, latitude=None, plot=None, progress=None):
-    """Allan deviation (allantools) of the input rate, per sample, from a file or a recording."""
+    """Allan deviation (allantools) of the input rate, per sample, from a file or a new
+    recording (saved to ``out``, else to ``allan-YYYYmmdd-HHMMSS.nfr`` here; the result's
+    ``recording`` says where)."""
     import allantools
     from sim.preset import Preset
     from .datafile import read_datafile
-    if file is None:
-        path = out or "allan-record.nfr"
-        record(duration=duration, angle=angle, out=path, device=device, sim=sim, preset=preset,
-               seed=seed, settings=settings, latitude=latitude, progress=progress)
-        file = path
+    recording = None
+    if file is None:            # the raw data is saved first: --out, else a new file here
+        import time
+        recording = out or time.strftime("allan-%Y%m%d-%H%M%S.nfr")
+        record(duration=duration, angle=angle, out=recording, device=device, sim=sim,
+               preset=preset, seed=seed, settings=settings, latitude=latitude, progress=progress)
+        file = recording
     data = read_datafile(file, recover=recover)
     preset = Preset.from_dict(data.header["preset"])
     inst = Instrument.from_preset(preset)
@@ -780,6 +784,8 @@ def allan(*, file=None, recover=False, duration=None, angle=None, out=None, devi
     taus, adev, err, ns = allantools.oadev(rate, rate=1.0 / dt, data_type="freq", taus="octave")
     res = {"tau": taus.tolist(), "adev": adev.tolist(), "adev_error": err.tolist(),
            "samples": int(len(rate))}
+    if recording is not None:
+        res["recording"] = os.fspath(recording)
     if plot is not None:
         from .plots import plot_allan
         plot_allan(plot, res)

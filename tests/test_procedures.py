@@ -8,6 +8,7 @@ Faults are injected by :class:`Wire`, a byte-device wrapper around the twin's bo
 deframes what the board sends and passes every frame on re-encoded (unchanged, altered, or cut
 off), keeping a copy of every byte delivered: the reference for what "arrived"."""
 
+import json
 import math
 import shutil
 import socket
@@ -377,3 +378,15 @@ def test_load_without_openfpgaloader_is_no_board(tmp_path, monkeypatch, capsys):
     bit.write_bytes(b"\x00" * 16)
     assert main(["load", str(bit), "--board", "icehx8k-evn"]) == NoBoard.exit_code
     assert "openFPGALoader is not installed" in capsys.readouterr().err
+
+
+def test_allan_saves_its_recording_first_and_says_where(tmp_path, monkeypatch, capsys):
+    """``allan --sim --duration`` without ``--out``: the raw data goes to a new, dated file in
+    the working folder (never over an old one), and the result names it."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["allan", "--sim", "--duration", "60", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    path = doc["recording"]
+    assert path.startswith("allan-") and path.endswith(".nfr") and (tmp_path / path).is_file()
+    assert read_datafile(tmp_path / path).header["command"] == "record"
+    assert doc["samples"] >= 5 and len(doc["tau"]) == len(doc["adev_deg_h"])
