@@ -37,6 +37,8 @@ LOAD_VARIANTS = ("bringup", "instrument")
 #: Beyond this latitude (degrees) the horizontal Earth rate is too small to find north.
 MAX_LATITUDE_DEG = 85.0
 EXIT_USAGE = 2
+#: The reader of stdout went away (a pipe into head): 128 + SIGPIPE, as a shell reports it.
+EXIT_BROKEN_PIPE = 141
 EXIT_INTERRUPTED = 130
 DEFAULT_SIM_PORT = 9400
 #: The longest plan (s) a find, campaign or sweep runs without --yes.
@@ -299,7 +301,11 @@ _EPILOGS = {
   nf-host load                                   # build/ulx3s-25f-instrument/top.bit into SRAM
   nf-host load --board icehx8k-evn --variant bringup
   nf-host load build/ulx3s-25f-instrument/top.bit --flash""",
-    "sim-board": """examples:
+    "sim-board": """one client at a time: while one is connected, another gets "the simulated board is
+serving another client" at once (exit 3); each new client gets a freshly built board (the same
+--preset, --seed, --set) in its power-on state.
+
+examples:
   nf-host sim-board                              # serves socket://127.0.0.1:9400
   nf-host sim-board --listen 127.0.0.1:9401      # another loopback port
   nf-host sim-board --port 0 --preset paper --seed 3 --heading 123.4 --json
@@ -323,6 +329,7 @@ def build_parser():
 exit status:
 {codes}
   130  -                  interrupted (Ctrl-C, SIGINT), after the data so far was saved
+  141  -                  the reader of stdout went away (nf-host ... | head)
   143  -                  stopped by SIGTERM, likewise""")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     parser.add_argument("-v", "--verbose", action="count", default=0,
@@ -642,13 +649,20 @@ def main(argv=None):
                 COMMAND_LINE.reset(line)
         finally:
             progress.close()
+        plot = getattr(args, "plot", None)
         if as_json:
             if args.command != "sim-board":
-                print(output.dumps(output.to_json(args.command, result)))
+                doc = output.to_json(args.command, result)
+                if plot:
+                    doc["plot"] = os.path.abspath(plot)
+                print(output.dumps(doc))
         else:
             text = output.format_result(args.command, result)
             if text:
                 print(text)
+            if plot:
+                print(f"{PROG}: the plot is in {os.path.abspath(plot)}", file=sys.stderr)
+        sys.stdout.flush()          # a closed pipe is reported here, not at exit
         return 0
     except KeyboardInterrupt as exc:
         restore_signals()
@@ -665,6 +679,12 @@ def main(argv=None):
                                           "message": f"interrupted ({name})",
                                           "hint": "", "exit_code": code}}))
         return code
+    except BrokenPipeError:         # the reader of stdout has gone (nf-host ... | head)
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error
+        except (OSError, ValueError):                                        # at exit
+            pass
+        return EXIT_BROKEN_PIPE
     except NfError as exc:
         _report_error(args.command, exc, exc.exit_code, as_json)
         if args.verbose >= 2:

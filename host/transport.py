@@ -5,6 +5,8 @@ A transport has ``write(data)``, ``read(size) -> bytes`` (what is available, pos
 after the transport's poll timeout), ``close()``, ``url`` and ``simulated`` (True when reads run a
 simulation rather than wait in real time: the link then counts empty reads instead of seconds).
 OS and USB errors are mapped to :mod:`host.errors` (no board, permission denied, link lost).
+A ``socket://`` connection that ``nf-host sim-board`` refuses because it is serving another client
+starts with :data:`SIM_BUSY`; the first read turns that into :class:`host.errors.NoBoard`.
 
 Without a URL the board is found by enumerating FTDI bridges through pyftdi
 (:func:`ftdi_candidates`: FT231X 0403:6015 interface 1, FT2232H 0403:6010 interface 2);
@@ -13,10 +15,11 @@ Without a URL the board is found by enumerating FTDI bridges through pyftdi
 
 import errno
 
-from .errors import NoBoard, PermissionDenied, LinkLost, UsageError
+from .errors import NfError, NoBoard, PermissionDenied, LinkLost, UsageError
 
 __all__ = ["Transport", "DeviceTransport", "SerialTransport", "open_transport",
-           "ftdi_candidates", "FTDI_BRIDGES", "DEFAULT_BAUD", "DEFAULT_POLL"]
+           "ftdi_candidates", "FTDI_BRIDGES", "DEFAULT_BAUD", "DEFAULT_POLL", "SIM_BUSY",
+           "SIM_BUSY_LINE"]
 
 #: The board's UART rate, bit/s (hdl.instrument.InstrumentParams.baud).
 DEFAULT_BAUD = 3_000_000
@@ -27,6 +30,11 @@ FTDI_BRIDGES = (
     (0x0403, 0x6015, 1, "ft231x", "ULX3S (FT231X)"),
     (0x0403, 0x6010, 2, "2232h", "iCE40HX8K-B-EVN (FT2232H channel B)"),
 )
+
+#: What ``nf-host sim-board`` sends a connection it will not serve (one client at a time) before
+#: closing it: ASCII without FLAG (0x7E) or ESC (0x7D), so no frame and no part of one.
+SIM_BUSY = b"NF-SIM-BOARD BUSY"
+SIM_BUSY_LINE = SIM_BUSY + b": serving another client\r\n"
 
 _ACCESS_ERRNOS = (errno.EACCES, errno.EPERM)
 _MISSING_ERRNOS = (errno.ENOENT, errno.ENODEV, errno.ENXIO, errno.ECONNREFUSED, errno.EHOSTUNREACH)
@@ -83,10 +91,15 @@ class DeviceTransport(Transport):
 
 
 class SerialTransport(Transport):
-    """A pyserial port. ``kind`` is ``"socket"``, ``"ftdi"`` or ``"tty"`` (how reads are drained)."""
+    """A pyserial port. ``kind`` is ``"socket"``, ``"ftdi"`` or ``"tty"`` (how reads are drained).
+
+    A socket's first bytes are read one at a time while they could still be :data:`SIM_BUSY`
+    (at most its 17 bytes, once per connection); bytes that turn out not to be are passed on."""
 
     def __init__(self, port, *, url, kind, poll=DEFAULT_POLL):
         self.port, self.url, self.kind, self.poll = port, url, kind, poll
+        self._head = b"" if kind == "socket" else None   # None: the first bytes are checked
+        self._held = b""                                 # checked bytes not yet returned
 
     def write(self, data):
         try:
@@ -98,20 +111,43 @@ class SerialTransport(Transport):
 
     def read(self, size):
         try:
+            if self._head is not None and not self._check_head():
+                return b""
             if self.kind == "ftdi":
                 return bytes(self.port.read(size))   # pyftdi returns what one USB poll gave
-            first = self.port.read(1)                # waits up to the poll timeout
-            if not first:
-                return b""
+            first, self._held = self._held[:size], self._held[size:]
+            first = first or self.port.read(1)       # waits up to the poll timeout
+            if not first or len(first) >= size:
+                return first
             if self.kind == "tty":
                 return first + self.port.read(min(size - 1, self.port.in_waiting))
             self.port.timeout = 0                    # socket: drain what is there, no waiting
             try:
-                return first + self.port.read(size - 1)
+                return first + self.port.read(size - len(first))
             finally:
                 self.port.timeout = self.poll
+        except NfError:
+            raise
         except Exception as exc:
             raise _link_error(exc, self.url, "read") from exc
+
+    def _check_head(self):
+        """True once the connection's first bytes are known not to be :data:`SIM_BUSY` (they
+        are then held for :meth:`read`), False while undecided; NoBoard if they are."""
+        head = self._head
+        while len(head) < len(SIM_BUSY) and SIM_BUSY.startswith(head):
+            byte = self.port.read(1)                 # the first waits up to the poll timeout
+            if not byte:
+                self._head = head
+                return False
+            head += byte
+        if head != SIM_BUSY:
+            self._head, self._held = None, head
+            return True
+        raise NoBoard(f"{self.url}: the simulated board is serving another client",
+                      hint="nf-host sim-board serves one client at a time: let the other "
+                           "client finish or stop it, or start a second server on another port "
+                           "(nf-host sim-board --port 0)")
 
     def close(self):
         # pyserial's socket:// skips closing its socket when shutdown() fails (a dead

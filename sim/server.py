@@ -3,26 +3,43 @@
 
 Loopback only (127.0.0.0/8 and ::1; ``localhost`` means 127.0.0.1): the board model is a test
 fixture with no authentication, so any other address is refused with :class:`host.errors.
-UsageError`. One client at a time (others wait in the listen backlog); bytes are passed through
-unchanged, nothing is evaluated or unpickled. The device is made once by ``device_factory()`` and
-kept for every client, as a real board outlives a connection.
+UsageError`. Bytes are passed through unchanged, nothing is evaluated or unpickled.
+
+One client at a time: a connection made while a client is served is answered
+:data:`host.transport.SIM_BUSY_LINE` as soon as it sends its first bytes (the host's first
+command) and closed; the host's ``socket://`` transport turns the line into
+:class:`host.errors.NoBoard` (exit 3). The client being served is not disturbed.
+Each client gets a board of its own, fresh from ``device_factory()`` (same preset, seed and
+settings: the state at power-on), so nothing of one session (bias table or platform running,
+stream on, FIFO contents, registers) reaches the next. The next board is built as a client leaves,
+so that a new client's first command is answered at once.
 
 The serving loop hands what the client sent to ``device.write`` and sends back what
 ``device.read`` returns; a simulated board advances inside ``read``, so the model runs as fast as
-the loop calls it, held back only by TCP flow control when the client stops reading.
+the loop calls it, held back only by TCP flow control when the client stops reading (the loop then
+waits for the client, still refusing other connections).
 """
 
 import ipaddress
+import logging
 import select
 import socket
 import threading
+import time
 
 from host.errors import UsageError
+from host.transport import SIM_BUSY_LINE
+
+_log = logging.getLogger("sim.server")
 
 __all__ = ["serve", "BoardServer", "check_loopback", "parse_listen"]
 
 #: Bytes asked of the device per read, and received from the client per recv.
 CHUNK = 4096
+#: Longest a refused connection waits for the client's first bytes, and then for the client to
+#: close after the busy line, s (closing with its bytes unread would send a reset that can beat
+#: the line).
+BUSY_LINGER = 2.0
 
 
 def check_loopback(host):
@@ -55,8 +72,9 @@ def parse_listen(text):
 
 
 class BoardServer:
-    """A listening socket serving one device; ``start()`` runs it in a thread (tests),
-    ``serve_forever()`` in the caller's."""
+    """A listening socket serving one client at a time, each with a fresh device from
+    ``device_factory()``; ``start()`` runs it in a thread (tests), ``serve_forever()`` in the
+    caller's. ``clients_served`` and ``clients_refused`` count connections."""
 
     def __init__(self, device_factory, host="127.0.0.1", port=0):
         addr = check_loopback(host)
@@ -68,11 +86,12 @@ class BoardServer:
         except OSError:
             self.sock.close()
             raise
-        self.sock.listen(1)
+        self.sock.listen(8)
+        self.sock.setblocking(False)       # a connection gone between select and accept: no hang
         self.device_factory = device_factory
-        self.device = None
-        self.client = None
+        self.device = None                 # the board of the current (or next) client
         self.clients_served = 0
+        self.clients_refused = 0
         self._stop = threading.Event()
         self._drop = threading.Event()
         self._thread = None
@@ -121,30 +140,100 @@ class BoardServer:
                 continue
             self.clients_served += 1
             self._drop.clear()
-            with client:
-                client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                self._serve_client(client)
+            try:
+                with client:
+                    client.setblocking(False)
+                    client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    self._serve_client(client, self.device)
+            finally:
+                self._retire(self.device)
+                self.device = None
+            if not self._stop.is_set():
+                self.device = self.device_factory()   # the next client's board, at power-on
 
-    def _serve_client(self, client):
-        device = self.device
+    @staticmethod
+    def _retire(device):
+        close = getattr(device, "close", None)
+        if close is not None:
+            close()
+
+    def _serve_client(self, client, device):
         while not self._stop.is_set() and not self._drop.is_set():
-            readable, _, _ = select.select([client], [], [], 0)
-            if readable:
+            readable, _, _ = select.select([client, self.sock], [], [], 0)
+            if client in readable:
                 try:
                     data = client.recv(CHUNK)
+                except BlockingIOError:
+                    data = None
                 except OSError:
                     return
-                if not data:
+                if data == b"":
                     return                           # the client hung up
-                device.write(data)
+                if data:
+                    device.write(data)
+            elif self.sock in readable:
+                # refused only when the client has nothing pending, so a client that has just
+                # hung up is seen to go before the next connection is judged
+                self._refuse()
             out = device.read(CHUNK)
             if out:
-                try:
-                    client.sendall(out)
-                except OSError:
+                if not self._send(client, out):
                     return
             elif not readable:
-                select.select([client], [], [], 0.002)   # nothing either way: wait for the client
+                # nothing either way: wait for the client or a new connection
+                select.select([client, self.sock], [], [], 0.002)
+
+    def _send(self, client, data):
+        """Send ``data`` to the client, refusing new connections while TCP flow control holds
+        it back; False if the client went away or the server is stopping."""
+        view = memoryview(data)
+        while view:
+            if self._stop.is_set() or self._drop.is_set():
+                return False
+            readable, writable, _ = select.select([self.sock], [client], [], 0.05)
+            if readable:
+                self._refuse()
+            if writable:
+                try:
+                    view = view[client.send(view):]
+                except BlockingIOError:
+                    pass
+                except OSError:
+                    return False
+        return True
+
+    def _refuse(self):
+        """Accept a connection made while a client is served and answer it busy (in a thread of
+        its own, so the client being served does not wait)."""
+        try:
+            conn, peer = self.sock.accept()
+        except OSError:
+            return
+        self.clients_refused += 1
+        _log.info("refused %s: serving another client", peer[:2])
+        threading.Thread(target=_answer_busy, args=(conn,), name="sim-board-busy",
+                         daemon=True).start()
+
+
+def _answer_busy(conn):
+    """Send the busy line once the client has sent its first bytes (pyserial's socket:// drops
+    what arrives while it opens, and the host writes a command before it reads) or after
+    BUSY_LINGER s of silence; then close once the client has closed (BUSY_LINGER s at most)."""
+    with conn:
+        try:
+            conn.settimeout(BUSY_LINGER)
+            try:
+                if not conn.recv(CHUNK):
+                    return                           # gone already
+            except socket.timeout:
+                pass
+            deadline = time.monotonic() + BUSY_LINGER
+            conn.sendall(SIM_BUSY_LINE)
+            conn.shutdown(socket.SHUT_WR)
+            while conn.recv(CHUNK):                  # the client's bytes are read and dropped
+                conn.settimeout(max(0.01, deadline - time.monotonic()))
+        except OSError:                              # timeout, reset: close regardless
+            pass
 
 
 def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready=None,

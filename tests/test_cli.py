@@ -477,3 +477,15 @@ def test_progress_silent():
     throttled = Progress(stream=stream, enabled=True, min_interval=3600)
     throttled.step(1, 10); throttled.step(2, 10); throttled.step(10, 10)
     assert "1/10" in stream.getvalue() and "2/10" not in stream.getvalue() and "10/10" in stream.getvalue()
+
+
+def test_a_closed_pipe_is_no_bug():
+    """``nf-host status --sim --registers | head -1``: the reader leaves early; nf-host stops
+    quietly with 141 (128 + SIGPIPE, as a shell says it), no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "host", "status", "--sim", "--registers"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                     # nobody reads
+    with proc.stderr:
+        err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert "Traceback" not in err and "internal error" not in err

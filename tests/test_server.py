@@ -1,5 +1,6 @@
 """sim.server: loopback-only listening, and the host's socket:// path end to end against the
-fake board (identify, registers, records, garbage on the wire, a dropped connection)."""
+fake board (identify, registers, records, garbage on the wire, a dropped connection, a fresh
+board per client). One client at a time and the twin's state per client: test_server_clients.py."""
 
 import socket
 
@@ -88,14 +89,16 @@ def test_dropped_connection_is_link_lost(server):
     board.close()
 
 
-def test_board_outlives_the_connection(server):
+def test_each_client_gets_a_fresh_board(server):
+    """A client's register writes die with its connection: the next client's board is a new
+    one from the factory (the next is built as a client leaves)."""
     board = open_board(server.url)
     board.write_reg("PLAT_TARGET", 31337)
     board.close()
     again = open_board(server.url)
-    assert again.read_reg("PLAT_TARGET") == 31337
+    assert again.read_reg("PLAT_TARGET") == 0
     again.close()
-    assert len(server.fakes) == 1 and server.clients_served == 2
+    assert server.clients_served == 2 and server.fakes[1] is not server.fakes[0]
 
 
 def test_server_passes_bytes_unchanged(server):
