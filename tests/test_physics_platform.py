@@ -1,6 +1,7 @@
 """Platform and bias-table mechanics against hand-computed values and numerical integration."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -67,6 +68,15 @@ def test_settling_rings_after_the_last_move():
     assert m.settling(10.5, ends) / m.settling(10.25, ends) == pytest.approx(
         math.exp(-0.25 / tau))
     assert m.settling(t, []) == pytest.approx(np.zeros(t.size))
+
+
+def test_no_ring_long_before_the_first_move_ends():
+    """A time far before the first move's end (the status read while a long move runs): zero,
+    and no overflow in exp() of the negative age (warnings are errors in the tests)."""
+    m = model(settle_amplitude=3.0 * ARCSEC, settle_time_constant=0.01, settle_frequency=4.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert m.settling(np.array([0.0, 5.0]), [1000.0]) == pytest.approx([0.0, 0.0])
 
 
 def test_heading_composition():

@@ -128,7 +128,8 @@ class PlatformModel:
             return np.zeros(t.shape)
         dirs = np.ones(ends.size) if move_dirs is None else np.asarray(move_dirs, dtype=float)
         last = np.searchsorted(ends, t, side="right") - 1
-        since = t - ends[np.maximum(last, 0)]
+        since = np.where(last >= 0, t - ends[np.maximum(last, 0)], 0.0)   # exp() of no
+                                                                           # negative age
         ring = (dirs[np.maximum(last, 0)] * p.settle_amplitude * np.exp(-since / p.settle_time_constant)
                 * np.cos(2.0 * math.pi * p.settle_frequency * since))
         return np.where(last >= 0, ring, 0.0)
