@@ -224,6 +224,9 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwel
     }
     if dwells is not None:
         res["cycles_per_position"] = [d.cycles for d in dwells]
+        if clock:           # [first, last] record of each fine dwell, board s
+            res["dwell_board_time"] = [[int(d.records["t_mark"][0]) / clock,
+                                        int(d.records["t_mark"][-1]) / clock] for d in dwells]
     if samples is not None:
         res["revolutions_per_position"] = [int(np.count_nonzero(x.s)) for x in samples]
     if clock:
