@@ -138,12 +138,34 @@ class Preset:
             if not isinstance(values, dict):
                 raise PresetError(f"[{section}] must be a table of keys")
             kwargs[section] = _build_section(section, cls_, values)
-        return cls(name=str(name if name is not None else data.get("name", "custom")),
-                   description=str(data.get("description", "")), **kwargs)
+        preset = cls(name=str(name if name is not None else data.get("name", "custom")),
+                     description=str(data.get("description", "")), **kwargs)
+        _check_consistency(preset)
+        return preset
 
     def replace(self, **sections):
         """A copy with whole sections replaced (dataclasses.replace)."""
         return replace(self, **sections)
+
+
+#: The fastest platform step rate a stepper drive takes, steps/s (the paper's 180° move in 8 s
+#: is 41 k steps/s).
+MAX_STEP_RATE = 1e6
+
+
+def _check_consistency(preset):
+    """PresetError unless the sections fit each other and the board: the platform's 180° move
+    within ``procedure.platform_move_time`` at no more than :data:`MAX_STEP_RATE` (and at most
+    one step per four clock ticks)."""
+    plat, board = preset.platform, preset.board
+    cruise = preset.procedure.platform_move_time * 7 / 8          # s, 1/8 ramping
+    rate = plat.steps_per_rev / 2 / cruise
+    if rate > min(MAX_STEP_RATE, board.clock_hz / 4):
+        raise PresetError(
+            f"the platform's 180° move in {preset.procedure.platform_move_time:g} s needs "
+            f"{rate:.3g} steps/s, more than a drive takes ({MAX_STEP_RATE:.0e}/s): fewer "
+            "platform.motor_steps, microsteps or gear_ratio, or a longer "
+            "procedure.platform_move_time")
 
 
 def _section_fields(section):
@@ -166,8 +188,46 @@ def _parse_text(key, text):
         raise PresetError(f"{key}: cannot parse {text!r} as a number, boolean or array") from None
 
 
+#: The range of every preset value, in the preset's units (inclusive): an instrument that can
+#: exist and that the twin and the board's registers can hold. A value outside is refused
+#: before anything is built (beyond it the twin overflows, runs out of memory or never ends).
+LIMITS = {
+    "site.latitude": (-90.0, 90.0), "site.zero_azimuth": (-360.0, 360.0),
+    "site.axis_elevation": (-36000.0, 36000.0), "site.platform_tilt": (-36000.0, 36000.0),
+    "site.platform_tilt_azimuth": (-360.0, 360.0),
+    "rlg.pulse_equivalent": (0.01, 100.0), "rlg.scale_factor_error": (-1e4, 1e4),
+    "rlg.scale_factor_asymmetry": (-1e3, 1e3), "rlg.bias": (-1000.0, 1000.0),
+    "rlg.arw": (0.0, 1.0), "rlg.bias_instability": (0.0, 100.0), "rlg.bi_tau_min": (0.01, 1e6),
+    "rlg.bi_tau_max": (0.01, 1e8), "rlg.bi_per_decade": (0.1, 10.0), "rlg.rrw": (0.0, 100.0),
+    "rlg.lock_in": (0.0, 10.0), "rlg.adler_band": (2.0, 100.0), "rlg.adler_substep": (0.01, 1.0),
+    "rlg.quad_skew": (-0.49, 0.49),
+    "table.rate": (10.0, 3600.0), "table.turns": (1, 255), "table.accel": (100.0, 1e6),
+    "table.encoder_lines": (16, 1 << 20), "table.index_pos": (0, (1 << 22) - 1),
+    "table.ripple_amplitude": (0.0, 100.0), "table.ripple_harmonic": (1, 1024),
+    "table.ripple_phase": (-360.0, 360.0), "table.ripple_sectors": (4, 4096),
+    "platform.motor_steps": (1, 10000), "platform.microsteps": (1, 256),
+    "platform.gear_ratio": (1.0, 10000.0), "platform.encoder_cpr_log2": (10, 24),
+    "platform.index_pos": (0, (1 << 24) - 1), "platform.settle_amplitude": (0.0, 3600.0),
+    "platform.settle_time_constant": (0.001, 10.0), "platform.settle_frequency": (0.0, 1000.0),
+    "board.clock_hz": (10_000_000, 400_000_000), "board.physics_step": (1e-5, 0.01),
+    "board.coarse_step": (1e-4, 1.0), "board.seed": (0, (1 << 63) - 1),
+    "procedure.samples_per_position": (2, 100000), "procedure.platform_move_time": (1.0, 600.0),
+}
+#: The range of a graduation entry [harmonic, amplitude (arcsec), phase (deg)].
+GRADUATION_LIMITS = ((1, 1024), (0.0, 3600.0), (-360.0, 360.0))
+
+
+def _in_range(key, value, limits, unit=""):
+    lo, hi = limits
+    if not lo <= value <= hi:
+        unit = {"1": "", "count": " counts"}.get(unit, f" {unit}")
+        text = lambda x: str(x) if isinstance(x, int) and abs(x) < 1e12 else f"{x:g}"  # noqa
+        raise PresetError(f"{key}={text(value)} is outside its range "
+                          f"[{text(lo)}, {text(hi)}]{unit}")
+
+
 def _from_user(key, value, f):
-    """Check a user value for field ``f`` and convert it to SI."""
+    """Check a user value for field ``f`` (its type and :data:`LIMITS`) and convert it to SI."""
     unit = f.metadata["unit"]
     if unit == "harmonics":
         if not isinstance(value, (list, tuple)) or not all(
@@ -175,7 +235,12 @@ def _from_user(key, value, f):
                 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in h)
                 for h in value):
             raise PresetError(f"{key}: expected a list of [harmonic, amplitude_arcsec, phase_deg]")
-        return tuple((h, a * _ARCSEC, p * _DEG) for h, a, p in value)
+        for h in value:
+            if not all(math.isfinite(x) for x in h) or int(h[0]) != h[0]:
+                raise PresetError(f"{key}: {list(h)} needs a whole harmonic and finite numbers")
+            for x, limits, what in zip(h, GRADUATION_LIMITS, ("harmonic", "amplitude", "phase")):
+                _in_range(f"{key} {what}", x, limits)
+        return tuple((int(h), a * _ARCSEC, p * _DEG) for h, a, p in value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise PresetError(f"{key}: expected a number, got {value!r}")
     if f.type is int:
@@ -183,10 +248,14 @@ def _from_user(key, value, f):
             if not value.is_integer():
                 raise PresetError(f"{key}: expected an integer, got {value!r}")
             value = int(value)
+        if key in LIMITS:
+            _in_range(key, value, LIMITS[key], unit)
         return value
     value = float(value)
     if not math.isfinite(value):
         raise PresetError(f"{key}: expected a finite number, got {value!r}")
+    if key in LIMITS:
+        _in_range(key, value, LIMITS[key], unit)
     return value * UNITS[unit]
 
 

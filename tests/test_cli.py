@@ -284,10 +284,10 @@ def test_verbose_logs_the_find_anywhere_on_the_line(argv, capsys):
     (["find", "--sim", "--set", "nosuch.key=1"], "unknown override 'nosuch.key'"),
     (["find", "--sim", "--set", "rlg.nosuch=1"], "unknown preset key 'rlg.nosuch'"),
     (["find", "--sim", "--set", "rlg.arw=abc"], "rlg.arw: cannot parse 'abc'"),
-    (["find", "--sim", "--set", "rlg.arw=-1"], "arw must be >= 0"),
+    (["find", "--sim", "--set", "rlg.arw=-1"], "rlg.arw=-1 is outside its range [0, 1]"),
     (["find", "--sim", "--set", "board.seed=1.5"], "board.seed: expected an integer"),
     (["find", "--sim", "--set", "table.rate=true"], "table.rate: expected a number"),
-    (["find", "--sim", "--set", "site.latitude=95"], "latitude must be within"),
+    (["find", "--sim", "--set", "site.latitude=95"], "site.latitude=95 is outside its range"),
     (["find", "--sim", "--preset", "nonexistent"], "unknown preset 'nonexistent'"),
     (["sim-board", "--preset", "nonexistent"], "unknown preset 'nonexistent'"),
     (["replay", "x.nfr", "--set", "a.b=1"], "unknown override 'a.b'"),
@@ -303,7 +303,7 @@ def test_bad_preset_settings(argv, message, procs, capsys):
 
 def test_preset_the_twin_cannot_be_built_from(capsys):
     """Values each valid alone that the twin cannot be built from: exit 2, no traceback."""
-    argv = ["find", "--sim", "--east", "10", "-N", "4", "--set", "table.encoder_lines=3"]
+    argv = ["find", "--sim", "--east", "10", "-N", "4", "--set", "table.encoder_lines=1000"]
     assert main(argv) == cli.EXIT_USAGE
     err = capsys.readouterr().err
     assert "the twin cannot be built from this preset" in err and "power of two" in err

@@ -55,3 +55,21 @@ def test_presets_doc_gives_the_paper_preset():
         if not _same(text, want):
             wrong.append((section, key, text, want))
     assert not wrong, wrong
+
+
+def test_presets_doc_gives_the_ranges_the_loader_checks():
+    """Each row's range column is the key's range in :data:`sim.preset.LIMITS`."""
+    from sim.preset import LIMITS
+    text = lambda x: str(x) if isinstance(x, int) and abs(x) < 1e12 else f"{x:g}"  # noqa: E731
+    seen = set()
+    for line in (ROOT / "docs" / "presets.md").read_text().splitlines():
+        m = re.match(r"## `\[(\w+)\]`", line)
+        if m:
+            section = m.group(1)
+            continue
+        m = re.match(r"\| `(\w+)` \| [^|]* \| [^|]* \| ([^|]*) \|", line)
+        if m and f"{section}.{m.group(1)}" in LIMITS:
+            lo, hi = LIMITS[f"{section}.{m.group(1)}"]
+            assert m.group(2).strip() == f"{text(lo)} … {text(hi)}", line
+            seen.add(f"{section}.{m.group(1)}")
+    assert seen == set(LIMITS)

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 import tomllib
 
 import numpy as np
@@ -89,7 +90,12 @@ def test_overrides_strings_and_values():
     ({"arw": "1"}, "unknown override"),
     ({"rlg.arw": "abc"}, "cannot parse"),
     ({"rlg.arw": "true"}, "expected a number"),
-    ({"rlg.arw": "-1"}, "arw must be >= 0"),
+    ({"rlg.arw": "-1"}, r"rlg.arw=-1 is outside its range \[0, 1\] deg/sqrt\(h\)"),
+    ({"table.turns": "256"}, r"table.turns=256 is outside its range \[1, 255\]"),
+    ({"board.clock_hz": "1e30"}, r"board.clock_hz=1e\+30 is outside"),
+    ({"platform.graduation": "[[1, nan, 0]]"}, "finite numbers"),
+    ({"platform.graduation": "[[1, 4000, 0]]"}, "amplitude=4000 is outside"),
+    ({"platform.motor_steps": 10000, "platform.gear_ratio": 10000}, "more than a drive takes"),
     ({"table.turns": "2.5"}, "expected an integer"),
     ({"site.latitude": "100"}, "latitude"),
     ({"rlg.arw": "inf"}, "finite"),
@@ -135,3 +141,21 @@ def test_file_with_base_and_errors(tmp_path):
     broken.write_text("[rlg\n")
     with pytest.raises(PresetError, match="not valid TOML"):
         load_preset(broken)
+
+
+def test_every_value_has_a_range_and_the_shipped_presets_are_within():
+    """:data:`sim.preset.LIMITS` covers every numeric key (the graduation has its own), and
+    the presets shipped load; a value just beyond either end of a range is refused."""
+    from sim.preset import LIMITS, available_presets, _SECTIONS, _section_fields
+    keys = {f"{s}.{k}" for s in _SECTIONS for k in _section_fields(s)}
+    assert keys - set(LIMITS) == {"platform.graduation"} and set(LIMITS) <= keys
+    for name in available_presets():
+        load_preset(name)
+    for key, (lo, hi) in LIMITS.items():
+        if key == "board.seed":
+            continue
+        step = 1 if isinstance(lo, int) and isinstance(hi, int) else max(abs(hi), 1.0) * 1e-3
+        with pytest.raises(PresetError, match=re.escape(key)):
+            load_preset("paper", {key: hi + step})
+        with pytest.raises(PresetError, match=re.escape(key)):
+            load_preset("paper", {key: lo - max(step, abs(lo) * 1e-3)})
