@@ -1,5 +1,5 @@
 """Gateware of the north finder's acquisition board (Amaranth 0.5).
 
-The record layout (`hdl.record`) and the core's parameters (`hdl.params`) are the
-definitions that the host (`host`) and the twin (`sim`) import as well.
+The board contract it implements (record, register map and bitfields, protocol, widths) is
+:mod:`contract`, which the host (`host`) and the twin (`sim`) import without Amaranth.
 """

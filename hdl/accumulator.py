@@ -23,7 +23,9 @@ Widths (exact, no overflow for N <= N_MAX = 511, 32-bit counts, 48-bit k_fixed, 
 derived in :func:`_widths`): A signed(49), C and ``sum_a`` signed(58), D and ``sum_d``
 unsigned(73), ``start_a``/``end_a`` signed(66), ``start_d``/``end_d`` unsigned(81). The bound of
 the window sums is ``N(N+1)/2`` times the largest ``|A|`` (or ``d``), since ``|C_k| <= k max|A|``.
-The six sums are kept 96 bits wide (sign-extended), as the ACC_* registers show them.
+The six sums are kept 96 bits wide (sign-extended), as the ACC_* registers show them. The
+interface constants (FRAC_BITS, N_MAX, SUM_NAMES, LATENCY, the flag names, ...) are
+:mod:`contract.accumulator`'s.
 
 Implementation: the sums live in one 96-bit-wide memory (block RAM) of 8 words, one word per
 sum (:data:`SUM_NAMES` order) and one for the previous mark (``~t_mark``, ``~rlg_mark``). A
@@ -62,44 +64,22 @@ from amaranth import Module, Signal, Cat, Const, Mux, signed, unsigned
 from amaranth.lib import data, wiring, memory
 from amaranth.lib.wiring import In, Out
 
-from .params import TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH
+from contract.accumulator import (FRAC_BITS, N_WIDTH, N_MAX, K_WIDTH, SUM_NAMES, SUM_WIDTH, LATENCY,
+                                  RECORD_FLAG_NAMES, ACC_FLAG_NAMES)
+from contract.params import TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH
 from .record import RECORD_LAYOUT
 
-__all__ = ["MovingAverageAccumulator", "ACC_FLAGS_LAYOUT", "ACC_FLAG_NAMES", "RECORD_FLAG_NAMES",
-           "FRAC_BITS", "N_WIDTH", "N_MAX", "K_WIDTH", "WIDTHS", "LATENCY", "SUM_NAMES",
-           "SUM_WIDTH"]
+__all__ = ["MovingAverageAccumulator", "ACC_FLAGS_LAYOUT", "WIDTHS"]
 
-#: Fractional bits of ``k_fixed`` and of every ``*_a`` sum.
-FRAC_BITS = 16
-#: Width of ``n``, ``m`` and ``count``; N (and M) can be 1..N_MAX.
-N_WIDTH = 9
-N_MAX = (1 << N_WIDTH) - 1
-#: Width of ``k_fixed`` (signed), RLG counts per bias revolution times 2**FRAC_BITS.
-K_WIDTH = 48
-#: The sums in ``r_sel`` order (that of the ACC_* registers); width of each as read, bits.
-SUM_NAMES = ("sum_a", "sum_d", "start_a", "end_a", "start_d", "end_d")
-SUM_WIDTH = 96
 #: The memory's word never written (always 0): read instead of a sum still cleared by ``start``
 #: (``registered_operand=False``).
 _ZERO_ADDR = 7
 #: Steps of the sequencer, in order (see the module doc).
 _STEPS = ("prev", "d", "start_d", "end_d", "c_rlg", "c_k", "start_a", "end_a")
-#: Cycles from a record's ``sample_valid`` strobe (cycle t) to the cycle (t + LATENCY) from which
-#: ``count``, the sums, ``flags`` and ``done`` include it, at most: the entry buffer, then a read,
-#: an add and a write cycle per step, when the sequencer was idle and, with
-#: ``registered_operand=False``, no ``r_en`` came in between (there each ``r_en`` adds up to one
-#: cycle; with ``registered_operand=True`` reads cost nothing and a sample that needs every step
-#: takes exactly LATENCY). Records at least LATENCY cycles apart never overrun.
-LATENCY = 1 + 3 * len(_STEPS)
+# the contract's LATENCY: the entry buffer, then a read, an add and a write cycle per step
+assert LATENCY == 1 + 3 * len(_STEPS)
 
-#: Record flags that make the sample a record closes suspect (``plat_moving`` also from the
-#: record that opens it).
-RECORD_FLAG_NAMES = ("lost", "rlg_err", "bias_err", "plat_err", "rlg_stale", "plat_moving", "first")
-#: Bits of ``flags``: the record flags above, ORed over the dwell's samples, then
-#: ``bias_delta`` (a sample's bias_delta is not 0, +bias_cpr or -bias_cpr), ``params``
-#: (N or M out of range at ``start``: the dwell is empty and done at once) and ``overrun`` (a
-#: record came while two were waiting and was dropped: the dwell's sums are not to be used).
-ACC_FLAG_NAMES = RECORD_FLAG_NAMES + ("bias_delta", "params", "overrun")
+#: ``flags``: one bit per name of :data:`contract.accumulator.ACC_FLAG_NAMES`.
 ACC_FLAGS_LAYOUT = data.StructLayout({name: 1 for name in ACC_FLAG_NAMES})
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from amaranth.build import Resource, Pins, Attrs
 
-from .core import PIN_NAMES
+from contract.params import PIN_NAMES
 from .top import AcquisitionTop, VARIANTS, INPUT_NAMES, OUTPUT_NAMES, system_clock
 
 __all__ = ["BOARDS", "SIGNALS", "PinRow", "load_pinout", "check_pinout", "pinout_resources",

@@ -4,7 +4,7 @@ from amaranth import Module, Signal
 from amaranth.lib import wiring, cdc
 from amaranth.lib.wiring import In, Out
 
-from .params import SYNC_STAGES
+from contract.params import SYNC_STAGES
 
 __all__ = ["GlitchFilter", "LineConditioner"]
 

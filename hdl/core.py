@@ -4,18 +4,15 @@ from amaranth import Module, Signal, signed
 from amaranth.lib import wiring, stream, fifo
 from amaranth.lib.wiring import In, Out
 
-from .params import (CoreParams, TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH, SEQ_WIDTH,
-                     ERROR_COUNTER_WIDTH)
+from contract.params import (CoreParams, TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH, SEQ_WIDTH,
+                             ERROR_COUNTER_WIDTH, LOST_TOTAL_WIDTH, PIN_NAMES)
 from .conditioning import LineConditioner
 from .quadrature import QuadratureDecoder
 from .timebase import Timebase
-from .latch import RevolutionLatch, LOST_TOTAL_WIDTH
+from .latch import RevolutionLatch
 from .record import RECORD_LAYOUT
 
-__all__ = ["AcquisitionCore", "PIN_NAMES"]
-
-#: Asynchronous acquisition inputs of the core, in the order the benches drive them.
-PIN_NAMES = ("rlg_a", "rlg_b", "bias_a", "bias_b", "bias_z", "plat_a", "plat_b", "plat_z")
+__all__ = ["AcquisitionCore"]
 
 
 class AcquisitionCore(wiring.Component):

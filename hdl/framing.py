@@ -1,10 +1,11 @@
-"""Frame layer of the link in gateware: byte stuffing, CRC, frame boundaries (see hdl.protocol)."""
+"""Frame layer of the link in gateware: byte stuffing, CRC, frame boundaries (see
+contract.protocol)."""
 
 from amaranth import Module, Signal, Cat, Const, Mux
 from amaranth.lib import wiring, stream, data
 from amaranth.lib.wiring import In, Out
 
-from .protocol import FLAG, ESC, ESC_XOR, MIN_CONTENT, MAX_CONTENT
+from contract.protocol import FLAG, ESC, ESC_XOR, MIN_CONTENT, MAX_CONTENT
 
 __all__ = ["crc16_step", "CONTENT_LAYOUT", "Deframer", "Framer", "BUFFER_DEPTH"]
 

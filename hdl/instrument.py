@@ -7,19 +7,21 @@ same pins under Verilator.
 
 from dataclasses import dataclass, field
 
-from amaranth import Module, Signal, Cat, Const
+from amaranth import Module, Signal, Cat
 from amaranth.lib import wiring, cdc
 from amaranth.lib.wiring import In, Out
 
-from .accumulator import MovingAverageAccumulator, SUM_NAMES
-from .core import AcquisitionCore, PIN_NAMES
+from contract.accumulator import SUM_NAMES
+from contract.params import CoreParams, PIN_NAMES, BAUD
+from contract.protocol import PROTOCOL_VERSION
+from contract.registers import REGISTERS, Command, FaultBit
+from .accumulator import MovingAverageAccumulator
+from .core import AcquisitionCore
 from .link import Link
 from .motion import PlatformMotion
-from .params import CoreParams
-from .protocol import PROTOCOL_VERSION
 from .regfile import RegisterFile
-from .registers import REGISTERS, Command, FaultBit
 from .sequencer import BiasSequencer
+from .status import status_word, flag_word, field_of
 from .uart import UARTReceiver, UARTTransmitter
 
 __all__ = ["InstrumentParams", "Instrument", "INPUT_PINS", "OUTPUT_PINS"]
@@ -28,7 +30,7 @@ __all__ = ["InstrumentParams", "Instrument", "INPUT_PINS", "OUTPUT_PINS"]
 INPUT_PINS = ("estop", "plat_fault", "bias_fault")
 #: Motor outputs.
 OUTPUT_PINS = ("plat_step", "plat_dir", "plat_en", "bias_dir", "bias_en")
-#: The accumulator's sums, read from its memory (hdl.accumulator.SUM_NAMES order).
+#: The accumulator's sums, read from its memory (contract.accumulator.SUM_NAMES order).
 ACC_REGISTERS = tuple(f"ACC_{name.upper()}" for name in SUM_NAMES)
 
 
@@ -38,7 +40,7 @@ class InstrumentParams:
     #: System clock, Hz (read back in CLOCK_HZ).
     clock_hz: int = 100_000_000
     #: UART bit rate, bit/s.
-    baud: int = 3_000_000
+    baud: int = BAUD
     #: Acquisition core parameters.
     core: CoreParams = field(default_factory=CoreParams)
     #: Width of a platform step pulse, ticks.
@@ -124,7 +126,7 @@ class Instrument(wiring.Component):
         m.d.comb += [
             regs.addr.eq(link.addr), regs.r_en.eq(link.r_en), link.r_data.eq(regs.r_data),
             regs.w_en.eq(link.w_en), regs.w_data.eq(link.w_data),
-            link.stream_enable.eq(regs.stream_ctrl[0]),
+            link.stream_enable.eq(field_of(regs.stream_ctrl, REGISTERS["STREAM_CTRL"], "enable")),
         ]
 
         # --- commands and configuration ---
@@ -146,7 +148,8 @@ class Instrument(wiring.Component):
             motion.v_max.eq(regs.plat_v_max), motion.v_approach.eq(regs.plat_v_approach),
             motion.accel.eq(regs.plat_accel), motion.tolerance.eq(regs.plat_tolerance),
             motion.settle_ticks.eq(regs.plat_settle), motion.timeout_ticks.eq(regs.plat_timeout),
-            motion.follow_steps.eq(regs.plat_follow_steps), motion.dir_invert.eq(regs.plat_config[0]),
+            motion.follow_steps.eq(regs.plat_follow_steps),
+            motion.dir_invert.eq(field_of(regs.plat_config, REGISTERS["PLAT_CONFIG"], "dir_invert")),
             motion.go.eq(cmd[Command.PLAT_GO.bit_length() - 1]),
             motion.stop.eq(cmd[Command.PLAT_STOP.bit_length() - 1]),
             motion.clear.eq(cmd[Command.CLEAR_FAULTS.bit_length() - 1]),
@@ -181,19 +184,23 @@ class Instrument(wiring.Component):
         m.d.sync += lost_bit_q.eq(core.lost_total[0])
         m.d.comb += [
             record_lost.eq((core.lost_total[0] != lost_bit_q) | lost_held),
-            fault_status.eq(Cat(seq.fault, motion.fault, inputs["estop"], inputs["plat_fault"],
-                                inputs["bias_fault"], record_lost)),
+            fault_status.eq(flag_word({
+                FaultBit.BIAS_FAULT: seq.fault, FaultBit.PLAT_FAULT: motion.fault,
+                FaultBit.ESTOP: inputs["estop"], FaultBit.PLAT_DRIVE: inputs["plat_fault"],
+                FaultBit.BIAS_DRIVE: inputs["bias_fault"], FaultBit.RECORD_LOST: record_lost})),
         ]
-        fault_prev = Signal(6)
-        m.d.sync += fault_prev.eq(fault_status[:6])
+        n_faults = max(bit.bit_length() for bit in FaultBit)
+        fault_prev = Signal(n_faults)
+        m.d.sync += fault_prev.eq(fault_status[:n_faults])
         event = Signal()
         m.d.comb += [
-            event.eq((fault_status[:6] & ~fault_prev).any()),
+            event.eq((fault_status[:n_faults] & ~fault_prev).any()),
             link.fault_event.eq(event), link.fault_status.eq(fault_status),
         ]
         m.d.sync += lost_held.eq(record_lost & ~event)
 
-        # --- status registers ---
+        # --- status registers (words with bitfields composed from contract.registers) ---
+        R = REGISTERS
         status = {
             "MAGIC": REGISTERS["MAGIC"].reset,
             "PROTOCOL_VERSION": PROTOCOL_VERSION,
@@ -203,25 +210,30 @@ class Instrument(wiring.Component):
             "BOARD_FLAGS": p.board_flags,
             "TIMEBASE": core.timebase,
             "RLG_COUNT": core.rlg_count, "BIAS_COUNT": core.bias_count, "PLAT_COUNT": core.plat_count,
-            "DECODER_ERRORS": Cat(core.rlg_errors, core.bias_errors),
+            "DECODER_ERRORS": status_word(R["DECODER_ERRORS"], rlg=core.rlg_errors,
+                                          bias=core.bias_errors),
             "PLAT_ERRORS": core.plat_errors,
-            "CORE_STATUS": Cat(core.error_flags, core.index_seen, core.plat_homed, Const(0, 3),
-                               core.fifo_level),
+            "CORE_STATUS": status_word(R["CORE_STATUS"], error_flags=core.error_flags,
+                                       index_seen=core.index_seen, plat_homed=core.plat_homed,
+                                       fifo_level=core.fifo_level),
             "BIAS_PHASE": core.phase, "SEQ": core.seq, "LOST_TOTAL": core.lost_total,
-            "BIAS_STATUS": Cat(seq.state, Const(0, 5), seq.turn, seq.fault, seq.fault_cause,
-                               seq.motor_en, seq.motor_dir),
+            "BIAS_STATUS": status_word(R["BIAS_STATUS"], state=seq.state, turn=seq.turn,
+                                       fault=seq.fault, fault_cause=seq.fault_cause,
+                                       motor_en=seq.motor_en, motor_dir=seq.motor_dir),
             "BIAS_REVERSALS": seq.reversals,
-            "PLAT_STATUS": Cat(motion.state, Const(0, 4 - len(motion.state)), motion.moving,
-                               motion.settled, motion.fault, Const(0, 1), motion.fault_cause,
-                               motion.enable, motion.dir),
+            "PLAT_STATUS": status_word(R["PLAT_STATUS"], state=motion.state, moving=motion.moving,
+                                       settled=motion.settled, fault=motion.fault,
+                                       fault_cause=motion.fault_cause, enable=motion.enable,
+                                       dir=motion.dir),
             "PLAT_ERROR": motion.error, "PLAT_STEPS": motion.steps_issued,
-            "ACC_STATUS": Cat(acc.busy, acc.done, acc.count, Const(0, 16 - 2 - len(acc.count)),
-                              acc.flags.as_value()),
+            "ACC_STATUS": status_word(R["ACC_STATUS"], busy=acc.busy, done=acc.done,
+                                      count=acc.count, flags=acc.flags),
             "ACC_FIRST_SEQ": acc_first_seq,
             "FAULT_STATUS": fault_status,
             "LINK_FRAMES_OK": link.frames_ok, "LINK_CRC_ERRORS": link.crc_errors,
             "LINK_FRAMING_ERRORS": link.framing_errors,
-            "LINK_UART_ERRORS": Cat(urx.frame_errors, urx.overruns),
+            "LINK_UART_ERRORS": status_word(R["LINK_UART_ERRORS"], frame_errors=urx.frame_errors,
+                                            overruns=urx.overruns),
             "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops,
         }
         for reg in REGISTERS:

@@ -16,14 +16,12 @@ from amaranth import Module, Signal, Cat, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .params import TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH, SEQ_WIDTH, LOST_COUNT_WIDTH
+from contract.params import (TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH, SEQ_WIDTH, LOST_COUNT_WIDTH,
+                             LOST_TOTAL_WIDTH)
 from .quadrature import DecoderEvents
 from .record import RECORD_LAYOUT
 
 __all__ = ["RevolutionLatch"]
-
-#: Width of the total lost-record counter.
-LOST_TOTAL_WIDTH = 32
 
 
 class RevolutionLatch(wiring.Component):

@@ -1,5 +1,5 @@
 """The board's side of the framed protocol: command executor, record and fault frames, and the
-arbiter in front of the framer (see hdl.protocol and docs/protocol.md).
+arbiter in front of the framer (see contract.protocol and docs/protocol.md).
 
 The board executes one command at a time: the executor reads the command from the receive
 buffer, performs it on the register bus, writes the response content into the transmit buffer,
@@ -11,10 +11,11 @@ from amaranth import Module, Signal, Cat, Const, Mux
 from amaranth.lib import wiring, stream, memory
 from amaranth.lib.wiring import In, Out
 
+from contract.protocol import PROTOCOL_VERSION, FrameType, ErrorCode, MAX_BURST
+from contract.record import RECORD_BYTES
+from contract.registers import REGISTERS
 from .framing import CONTENT_LAYOUT, Deframer, Framer, BUFFER_DEPTH
-from .protocol import PROTOCOL_VERSION, FrameType, ErrorCode, MAX_BURST
-from .record import RECORD_LAYOUT, RECORD_BYTES
-from .registers import REGISTERS
+from .record import RECORD_LAYOUT
 from .regfile import READ_LATENCY
 
 assert READ_LATENCY == 4, "the executor's READ_WAIT states assume a read latency of 4"

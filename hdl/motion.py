@@ -53,39 +53,14 @@ progress completes) > ``go`` (from IDLE or DONE; ignored while moving, or with `
 ``settled`` is set on reaching DONE and cleared by ``go`` or a fault.
 """
 
-import enum
-
 from amaranth import Module, Signal, Cat, Const, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["PlatformMotion", "MotionState", "MOT_CAUSE_TIMEOUT", "MOT_CAUSE_FOLLOW",
-           "MOT_CAUSE_ESTOP", "MOT_CAUSE_DRIVE", "velocity_cap", "gt_const"]
+from contract.params import velocity_cap
+from contract.states import MotionState
 
-
-class MotionState(enum.IntEnum):
-    """Value of :attr:`PlatformMotion.state` (3 bits)."""
-    IDLE = 0
-    ACCEL = 1
-    CRUISE = 2
-    DECEL = 3
-    APPROACH = 4
-    SETTLING = 5
-    DONE = 6
-    FAULT = 7
-
-
-#: ``fault_cause`` bits.
-MOT_CAUSE_TIMEOUT = 1 << 0
-MOT_CAUSE_FOLLOW = 1 << 1
-MOT_CAUSE_ESTOP = 1 << 2
-MOT_CAUSE_DRIVE = 1 << 3
-
-
-def velocity_cap(step_width):
-    """Largest NCO increment the controller uses: a carry at most every ``2 * step_width``
-    ticks."""
-    return (1 << 32) // (2 * step_width)
+__all__ = ["PlatformMotion", "gt_const"]
 
 
 def gt_const(value, const):
@@ -163,7 +138,7 @@ class PlatformMotion(wiring.Component):
     settled : Out(1)
         The last move reached DONE; cleared by ``go`` and by a fault.
     state : Out(3)
-        :class:`MotionState`.
+        :class:`contract.states.MotionState`.
     error : Out(signed(32))
         ``target - position``, counts (wrapping).
     steps_issued : Out(32)

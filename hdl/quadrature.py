@@ -1,6 +1,6 @@
 """x4 quadrature decoder with index, reference-edge strobe and illegal-transition accounting.
 
-Channel convention (shared with the twin, see :func:`quadrature_phase`): counting up, A leads B,
+Channel convention (:mod:`contract.quadrature`, shared with the twin): counting up, A leads B,
 and the states run (A,B) = (0,0) → (1,0) → (1,1) → (0,1) → (0,0). The *reference edge* is the
 edge between (0,0) and (1,0): A rising when counting up, A falling (with B low) when counting
 down, i.e. the same point of the fringe pattern in both directions. Its canonical count is the
@@ -11,17 +11,10 @@ from amaranth import Module, Signal, Cat, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .params import COUNT_WIDTH, ERROR_COUNTER_WIDTH
+from contract.params import COUNT_WIDTH, ERROR_COUNTER_WIDTH
+from contract.quadrature import REF_PHASE
 
-__all__ = ["QuadratureDecoder", "DecoderEvents", "quadrature_phase", "REF_PHASE"]
-
-#: Gray-decoded state of the (A, B) channel pair: 0..3, increasing when counting up.
-def quadrature_phase(a, b):
-    """Position within one quadrature cycle (0..3) of the levels ``a``, ``b``."""
-    return ((b & 1) << 1) | ((a ^ b) & 1)
-
-#: Gray-decoded state on the count side of the reference edge: (A,B) = (1,0).
-REF_PHASE = 1
+__all__ = ["QuadratureDecoder", "DecoderEvents"]
 
 
 def DecoderEvents(width=COUNT_WIDTH, init=0):
@@ -82,7 +75,7 @@ class QuadratureDecoder(wiring.Component):
 
         prev = Signal(2)        # gray-decoded state seen in the previous cycle
         z_prev = Signal()
-        now = Signal(2)
+        now = Signal(2)         # contract.quadrature.quadrature_phase of the levels
         m.d.comb += now.eq(Cat(self.a ^ self.b, self.b))
         diff = Signal(2)
         m.d.comb += diff.eq(now - prev)

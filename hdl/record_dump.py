@@ -2,23 +2,25 @@
 
 This is not the board's protocol: no framing, no registers. A later issue replaces it with the
 framed protocol; until then a host finds record boundaries by the byte count alone (reset the
-board, then every :data:`~hdl.record.RECORD_BYTES` bytes are one record).
+board, then every :data:`~contract.record.RECORD_BYTES` bytes are one record).
 """
 
 from amaranth import Module, Signal, Mux
 from amaranth.lib import wiring, stream
 from amaranth.lib.wiring import In, Out
 
-from .record import RECORD_LAYOUT, RECORD_BYTES
+from contract.record import RECORD_BYTES
+from .record import RECORD_LAYOUT
 
 __all__ = ["RecordDump"]
 
 
 class RecordDump(wiring.Component):
-    """Serialises each record into its :data:`~hdl.record.RECORD_BYTES` (48) bytes, little-endian.
+    """Serialises each record into its :data:`~contract.record.RECORD_BYTES` (48) bytes,
+    little-endian.
 
     Byte 0 is bits 0..7 of the record layout, byte 1 bits 8..15, and so on: the same byte order
-    :func:`hdl.record.encode_record` produces. A record is consumed from ``records`` in the
+    :func:`contract.record.encode_record` produces. A record is consumed from ``records`` in the
     cycle after its last byte (from a register, so that the consumer's ready does not reach the
     FIFO's read logic); its payload is read in place (a stream holds its payload while
     ``valid`` and not ``ready``), so there is no record-wide buffer, only a 48:1 byte mux and

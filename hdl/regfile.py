@@ -1,4 +1,4 @@
-"""The register file, generated from the register map (:mod:`hdl.registers`).
+"""The register file, generated from the register map (:mod:`contract.registers`).
 
 Each register becomes a port named after it in lower case: ``ro`` registers are inputs (status
 from the gateware), ``rw`` registers outputs holding what the host wrote, ``cmd`` registers outputs
@@ -11,7 +11,7 @@ from amaranth import Module, Signal, Cat, Mux, Array
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .registers import REGISTERS, Access
+from contract.registers import REGISTERS, Access
 
 __all__ = ["RegisterFile", "port_name", "READ_LATENCY"]
 

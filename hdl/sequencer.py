@@ -25,33 +25,14 @@ one in which ``start`` (or the last mark) was sampled; a mark in the ``T``-th cy
 While ``mark_timeout`` is 0 the count is held as if a mark had just arrived.
 """
 
-import enum
-
 from amaranth import Module, Signal, Cat, Mux
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["BiasSequencer", "SeqState", "SEQ_CAUSE_TIMEOUT", "SEQ_CAUSE_ESTOP",
-           "SEQ_CAUSE_DRIVE"]
+from contract.params import TURNS_WIDTH, TIMEOUT_WIDTH, REVERSALS_WIDTH
+from contract.states import SeqState
 
-
-class SeqState(enum.IntEnum):
-    """Value of :attr:`BiasSequencer.state` (3 bits; also copied into each record)."""
-    IDLE = 0
-    FORWARD = 1
-    BACKWARD = 2
-    FAULT = 7
-
-
-#: ``fault_cause`` bits.
-SEQ_CAUSE_TIMEOUT = 1 << 0
-SEQ_CAUSE_ESTOP = 1 << 1
-SEQ_CAUSE_DRIVE = 1 << 2
-
-#: Widths of the configuration and status ports.
-TURNS_WIDTH = 8
-TIMEOUT_WIDTH = 32
-REVERSALS_WIDTH = 16
+__all__ = ["BiasSequencer"]
 
 
 class BiasSequencer(wiring.Component):
@@ -75,7 +56,7 @@ class BiasSequencer(wiring.Component):
     motor_en, motor_dir : Out(1)
         Motor enable; commanded direction (1 = forward), held while the motor is off.
     state : Out(3)
-        :class:`SeqState`.
+        :class:`contract.states.SeqState`.
     turn : Out(8)
         Mark crossings counted in the commanded direction since the last direction change
         (1 after the turnaround crossing, ``turns`` + 1 triggers the reversal and resets it to 0).

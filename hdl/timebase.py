@@ -4,7 +4,7 @@ from amaranth import Module
 from amaranth.lib import wiring
 from amaranth.lib.wiring import Out
 
-from .params import TIMEBASE_WIDTH
+from contract.params import TIMEBASE_WIDTH
 
 __all__ = ["Timebase"]
 

@@ -12,13 +12,13 @@ from amaranth.lib import io, cdc
 from amaranth.lib.wiring import connect
 from amaranth.vendor import LatticePlatform, SiliconBluePlatform
 
-from .core import AcquisitionCore, PIN_NAMES
-from .params import CoreParams
+from contract.params import CoreParams, PIN_NAMES, BAUD
+from .core import AcquisitionCore
 from .record_dump import RecordDump
 from .uart import UARTTransmitter
 
 __all__ = ["SystemClock", "SYSTEM_CLOCKS", "system_clock", "AcquisitionTop", "VARIANTS",
-           "INPUT_NAMES", "OUTPUT_NAMES", "BAUD"]
+           "INPUT_NAMES", "OUTPUT_NAMES"]
 
 #: What a top contains: "bringup" is the acquisition core with a raw record dump on the UART
 #: (no commands, motors off); "instrument" is the whole board (hdl.instrument).
@@ -30,8 +30,6 @@ MARK_POS = 0
 INPUT_NAMES = ("estop", "plat_fault", "bias_fault")
 #: Motor outputs (hdl.instrument.OUTPUT_PINS).
 OUTPUT_NAMES = ("plat_step", "plat_dir", "plat_en", "bias_dir", "bias_en")
-#: Bit rate of the bring-up UART, bit/s.
-BAUD = 3_000_000
 #: Time the PLL must have been locked before the ``sync`` domain leaves reset, s. More than the
 #: 3 us after configuration during which iCE40 block RAM reads as zero.
 RESET_HOLD = 15e-6
@@ -122,7 +120,8 @@ def _pll(clock, clk_in, clk_out, locked):
 
 
 class AcquisitionTop(Elaboratable):
-    """A board top (``variant`` in :data:`VARIANTS`), the UART on the board's USB bridge at ``baud``.
+    """A board top (``variant`` in :data:`VARIANTS`), the UART on the board's USB bridge at ``baud``
+    (default :data:`contract.params.BAUD`).
 
     Clocking: the board oscillator feeds a PLL (:data:`SYSTEM_CLOCKS`) whose output is the
     ``sync`` domain clock; ``sync`` is held in reset until the PLL has been locked for

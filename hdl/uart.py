@@ -12,7 +12,7 @@ from amaranth import Module, Signal, Cat
 from amaranth.lib import wiring, stream, cdc
 from amaranth.lib.wiring import In, Out
 
-from .params import SYNC_STAGES
+from contract.params import SYNC_STAGES
 
 __all__ = ["UARTTransmitter", "UARTReceiver", "MIN_DIVISOR"]
 
@@ -101,7 +101,7 @@ class UARTTransmitter(wiring.Component):
 class UARTReceiver(wiring.Component):
     """Receives 8N1 frames from the asynchronous line ``rx`` into the stream ``data``.
 
-    ``rx`` passes through its own :data:`~hdl.params.SYNC_STAGES`-flip-flop synchronizer (reset
+    ``rx`` passes through its own :data:`~contract.params.SYNC_STAGES`-flip-flop synchronizer (reset
     high, the idle level); the receiver works on the synchronized line. Let ``D = divisor`` and
     ``H = D // 2``; times are in system clock cycles from the *start edge*, the first cycle in
     which the line is seen low while the receiver is idle.

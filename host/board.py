@@ -1,9 +1,9 @@
 """Typed board API over a :class:`host.link.Link`: registers by name, identification,
 configuration, bias table, platform, accumulator, record stream, faults and a status summary.
 
-Registers come from :data:`hdl.registers.REGISTERS`; a register wider than 32 bits is read in one
-burst from its first word (the gateware latches the rest) and written word by word, least
-significant first. Times given to this API are seconds and converted to ticks of the board's clock
+Registers and their bitfields come from :data:`contract.registers.REGISTERS`; a register wider
+than 32 bits is read in one burst from its first word (the gateware latches the rest) and written
+word by word, least significant first. Times given to this API are seconds and converted to ticks of the board's clock
 (``CLOCK_HZ``, read by :meth:`Board.identify`). Waits are measured in board time (``TIMEBASE``),
 so they mean the same on hardware and on a simulated board that runs faster than real time.
 A board that restarts under the host (its TIMEBASE going back, or its record sequence starting
@@ -15,13 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hdl.accumulator import FRAC_BITS, ACC_FLAG_NAMES
-from hdl.motion import MotionState
-from hdl.protocol import PROTOCOL_VERSION, MAX_BURST
-from hdl.record import RECORD_DTYPE
-from hdl.registers import (REGISTERS, Access, Command, FaultBit, BoardFlag, MAGIC,
-                           GATEWARE_VERSION)
-from hdl.sequencer import SeqState
+from contract.accumulator import FRAC_BITS, ACC_FLAG_NAMES
+from contract.states import MotionState, SeqState
+from contract.protocol import PROTOCOL_VERSION, MAX_BURST
+from contract.record import RECORD_DTYPE
+from contract.registers import (REGISTERS, Access, Command, FaultBit, BoardFlag, MAGIC,
+                                GATEWARE_VERSION)
 
 from .errors import (NfError, NoBoard, PermissionDenied, ProtocolMismatch, GatewareMismatch,
                      LinkLost, LinkTimeout, DeviceFault, BiasFault, PlatformFault, EStop, RecordLoss)
@@ -33,6 +32,7 @@ _log = logging.getLogger("host.board")
 __all__ = ["Board", "BoardInfo", "PlatformProfile", "AccResult", "open_board", "fault_error"]
 
 _TIMEBASE_MOD = 1 << REGISTERS["TIMEBASE"].width
+_R = REGISTERS
 
 
 @dataclass(frozen=True)
@@ -189,7 +189,7 @@ class Board:
         self.link.write(reg.address, words, idempotent=reg.access is Access.RW)
 
     def command(self, bits):
-        """Pulse the COMMAND bits (:class:`hdl.registers.Command`); never resent."""
+        """Pulse the COMMAND bits (:class:`contract.registers.Command`); never resent."""
         self.write_reg("COMMAND", int(Command(bits)))
 
     # --- identification ----------------------------------------------------------------------
@@ -298,9 +298,9 @@ class Board:
 
     def platform_state(self):
         """Decoded PLAT_STATUS: state, moving, settled, fault, cause bits."""
-        s = self.read_reg("PLAT_STATUS")
-        return {"state": MotionState(s & 0x7).name, "moving": bool(s >> 4 & 1),
-                "settled": bool(s >> 5 & 1), "fault": bool(s >> 6 & 1), "cause": s >> 8 & 0xF}
+        s = _R["PLAT_STATUS"].unpack(self.read_reg("PLAT_STATUS"))
+        return {"state": MotionState(s["state"]).name, "moving": bool(s["moving"]),
+                "settled": bool(s["settled"]), "fault": bool(s["fault"]), "cause": s["fault_cause"]}
 
     def wait_settled(self, *, timeout=60.0):
         """Wait until the platform has settled; returns PLAT_COUNT."""
@@ -325,16 +325,17 @@ class Board:
         for name in ("ACC_SUM_A", "ACC_SUM_D", "ACC_START_A", "ACC_END_A", "ACC_START_D",
                      "ACC_END_D"):
             v[name] = self.read_reg(name)          # one burst each: the shared latch
-        s = v["ACC_STATUS"]
-        flags = {n: bool(s >> (16 + i) & 1) for i, n in enumerate(ACC_FLAG_NAMES)}
-        return AccResult(busy=bool(s & 1), done=bool(s >> 1 & 1), count=s >> 2 & 0x1FF,
+        s = _R["ACC_STATUS"].unpack(v["ACC_STATUS"])
+        flags = {n: bool(s["flags"] >> i & 1) for i, n in enumerate(ACC_FLAG_NAMES)}
+        return AccResult(busy=bool(s["busy"]), done=bool(s["done"]), count=s["count"],
                          flags=flags, first_seq=v["ACC_FIRST_SEQ"], sum_a=v["ACC_SUM_A"],
                          sum_d=v["ACC_SUM_D"], start_a=v["ACC_START_A"], end_a=v["ACC_END_A"],
                          start_d=v["ACC_START_D"], end_d=v["ACC_END_D"])
 
     def acc_wait(self, *, timeout):
         """Wait (board time, s) until the dwell is done; returns :meth:`acc_read`."""
-        self._wait_for(lambda: self.read_reg("ACC_STATUS") >> 1 & 1, timeout,
+        acc = _R["ACC_STATUS"]
+        self._wait_for(lambda: acc.unpack(self.read_reg("ACC_STATUS"))["done"], timeout,
                        "the accumulator dwell", LinkTimeout)
         return self.acc_read()
 
@@ -432,8 +433,9 @@ class Board:
         v.update(self.read_regs(("FAULT_STATUS", "LINK_FRAMES_OK", "LINK_CRC_ERRORS",
                                  "LINK_FRAMING_ERRORS", "LINK_UART_ERRORS", "LINK_ERROR_RESPONSES",
                                  "LINK_BUSY_DROPS")))
-        bias, plat, core = v["BIAS_STATUS"], v["PLAT_STATUS"], v["CORE_STATUS"]
-        acc = v["ACC_STATUS"]
+        bias, plat, core, acc, errors = (
+            _R[name].unpack(v[name]) for name in ("BIAS_STATUS", "PLAT_STATUS", "CORE_STATUS",
+                                                  "ACC_STATUS", "DECODER_ERRORS"))
         info = self.info
         return {
             "board": None if info is None else {
@@ -443,22 +445,23 @@ class Board:
             "time_s": v["TIMEBASE"] / self.clock_hz,
             "core": {"rlg_count": v["RLG_COUNT"], "bias_count": v["BIAS_COUNT"],
                      "bias_phase": v["BIAS_PHASE"], "seq": v["SEQ"], "lost_total": v["LOST_TOTAL"],
-                     "decoder_errors": {"rlg": v["DECODER_ERRORS"] & 0xFFFF,
-                                        "bias": v["DECODER_ERRORS"] >> 16,
+                     "decoder_errors": {"rlg": errors["rlg"], "bias": errors["bias"],
                                         "platform": v["PLAT_ERRORS"]},
-                     "sticky_errors": core & 7, "bias_index_seen": bool(core >> 3 & 1),
-                     "platform_homed": bool(core >> 4 & 1), "fifo_level": core >> 8 & 0xFF},
-            "bias": {"state": _enum_name(SeqState, bias & 7), "turn": bias >> 8 & 0xFF,
-                     "turns": v["BIAS_TURNS"], "fault": bool(bias >> 16 & 1),
-                     "fault_cause": bias >> 17 & 7, "motor_enable": bool(bias >> 20 & 1),
-                     "motor_dir": bias >> 21 & 1, "reversals": v["BIAS_REVERSALS"]},
-            "platform": {"state": _enum_name(MotionState, plat & 7), "position": v["PLAT_COUNT"],
-                         "target": v["PLAT_TARGET"], "error": v["PLAT_ERROR"],
-                         "steps": v["PLAT_STEPS"], "moving": bool(plat >> 4 & 1),
-                         "settled": bool(plat >> 5 & 1), "fault": bool(plat >> 6 & 1),
-                         "fault_cause": plat >> 8 & 0xF, "enable": bool(plat >> 12 & 1)},
-            "accumulator": {"n": v["ACC_N"], "m": v["ACC_M"], "busy": bool(acc & 1),
-                            "done": bool(acc >> 1 & 1), "count": acc >> 2 & 0x1FF,
+                     "sticky_errors": core["error_flags"],
+                     "bias_index_seen": bool(core["index_seen"]),
+                     "platform_homed": bool(core["plat_homed"]), "fifo_level": core["fifo_level"]},
+            "bias": {"state": _enum_name(SeqState, bias["state"]), "turn": bias["turn"],
+                     "turns": v["BIAS_TURNS"], "fault": bool(bias["fault"]),
+                     "fault_cause": bias["fault_cause"], "motor_enable": bool(bias["motor_en"]),
+                     "motor_dir": bias["motor_dir"], "reversals": v["BIAS_REVERSALS"]},
+            "platform": {"state": _enum_name(MotionState, plat["state"]),
+                         "position": v["PLAT_COUNT"], "target": v["PLAT_TARGET"],
+                         "error": v["PLAT_ERROR"], "steps": v["PLAT_STEPS"],
+                         "moving": bool(plat["moving"]), "settled": bool(plat["settled"]),
+                         "fault": bool(plat["fault"]), "fault_cause": plat["fault_cause"],
+                         "enable": bool(plat["enable"])},
+            "accumulator": {"n": v["ACC_N"], "m": v["ACC_M"], "busy": bool(acc["busy"]),
+                            "done": bool(acc["done"]), "count": acc["count"],
                             "first_seq": v["ACC_FIRST_SEQ"]},
             "faults": [bit.name for bit in FaultBit if v["FAULT_STATUS"] & bit],
             "board_link": {"frames_ok": v["LINK_FRAMES_OK"], "crc_errors": v["LINK_CRC_ERRORS"],

@@ -1,7 +1,7 @@
 """The host's raw-data file: records as they arrive, with their metadata, readable without our code.
 
 Format (``docs/datafile.md``): one line of JSON (the header: format name and version, the record
-layout generated from :mod:`hdl.record`, configuration, versions, board identification, latitude,
+layout generated from :mod:`contract.record`, configuration, versions, board identification, latitude,
 start time, metadata), then chunks. A chunk is a 16-byte head -- 4-byte ASCII tag, payload length
 (u32 LE), CRC-32 of the payload (u32 LE), CRC-32 of the head's first 12 bytes (u32 LE) -- followed
 by the payload. Tag ``RECS``: a whole number of fixed-size little-endian records. Tag ``EVNT``: one
@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hdl.record import RECORD_LAYOUT, FLAGS_LAYOUT, RECORD_FIELDS, FLAG_FIELDS, RECORD_BYTES
+from contract.record import RECORD_LEAVES, RECORD_BYTES
 from .errors import DataFileError
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "TAG_RECORDS", "TAG_EVENT", "HEAD_BYTES",
@@ -48,17 +48,11 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 # --- record layout -------------------------------------------------------------------------
 
 def record_layout():
-    """The header's description of :mod:`hdl.record`'s layout: ``{"bytes", "byteorder", "fields"}``
-    with one field per leaf (flags flattened) in layout order: name, bit offset, width, signed,
-    unit, doc. Bit ``k`` of a record is bit ``k % 8`` of byte ``k // 8``."""
-    docs = {f.name: f for f in RECORD_FIELDS + FLAG_FIELDS}
-    fields = []
-    for name, field in RECORD_LAYOUT:
-        leaves = ([(fname, field.offset + ff.offset, ff.shape) for fname, ff in FLAGS_LAYOUT]
-                  if name == "flags" else [(name, field.offset, field.shape)])
-        for leaf, offset, shape in leaves:
-            fields.append({"name": leaf, "offset": offset, "width": shape.width,
-                           "signed": bool(shape.signed), "unit": docs[leaf].unit, "doc": docs[leaf].doc})
+    """The header's description of :mod:`contract.record`'s layout: ``{"bytes", "byteorder",
+    "fields"}`` with one field per leaf (flags flattened) in layout order: name, bit offset, width,
+    signed, unit, doc. Bit ``k`` of a record is bit ``k % 8`` of byte ``k // 8``."""
+    fields = [{"name": f.name, "offset": f.offset, "width": f.width, "signed": f.signed,
+               "unit": f.unit, "doc": f.doc} for f in RECORD_LEAVES]
     return {"bytes": RECORD_BYTES, "byteorder": "little", "fields": fields}
 
 
@@ -158,7 +152,7 @@ def _software_versions():
         ours = metadata.version("north-finder")
     except metadata.PackageNotFoundError:
         ours = "unknown"
-    from hdl.protocol import PROTOCOL_VERSION
+    from contract.protocol import PROTOCOL_VERSION
     return {"north_finder": ours, "protocol": PROTOCOL_VERSION, "python": platform.python_version(),
             "numpy": np.__version__, "platform": sys.platform}
 
@@ -302,7 +296,7 @@ class DataWriter:
 
 class DataFile(NamedTuple):
     """A data file read back: the header (dict), the records (structured array of the header's
-    layout, :data:`hdl.record.RECORD_DTYPE` for this version) and the events (list of dicts)."""
+    layout, :data:`contract.record.RECORD_DTYPE` for this version) and the events (list of dicts)."""
     header: dict
     records: np.ndarray
     events: list

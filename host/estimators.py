@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hdl.accumulator import ACC_FLAG_NAMES, RECORD_FLAG_NAMES, N_MAX
-from hdl.record import RECORD_DTYPE
+from contract.accumulator import ACC_FLAG_NAMES, RECORD_FLAG_NAMES, N_MAX
+from contract.record import RECORD_DTYPE
 from .samples import calibrate_k, FRAC_BITS, _wrap32
 
 __all__ = ["NoiseModel", "RateEstimate", "estimate_noise", "ordinary_average", "moving_average",
@@ -347,7 +347,7 @@ def gateware_sums(records, *, n, m, k_fixed, bias_cpr):
     ``records``: RECORD_DTYPE, mark 0 of the dwell first (records after mark N are ignored; with
     fewer than N + 1 the dwell is still busy). Returns the output ports as Python ints:
     ``busy``, ``done``, ``count``, ``sum_a``, ``sum_d``, ``start_a``, ``end_a``, ``start_d``,
-    ``end_d``, ``flags`` (bits of :data:`hdl.accumulator.ACC_FLAG_NAMES`). Computed as weighted
+    ``end_d``, ``flags`` (bits of :data:`contract.accumulator.ACC_FLAG_NAMES`). Computed as weighted
     sums of the increments, not cumulatively: with ``c`` samples in,
     ``sum_{k=0..min(M-1,c)} C_k = sum_i A_i * max(0, min(M-1, c) - i + 1)`` and
     ``sum_{k=L..c} C_k = sum_i A_i * max(0, c + 1 - max(i, L))``.

@@ -1,10 +1,10 @@
-"""The host side of the framed protocol (:mod:`hdl.protocol`, ``docs/protocol.md``).
+"""The host side of the framed protocol (:mod:`contract.protocol`, ``docs/protocol.md``).
 
 One command at a time: each request gets a tag (1..255, 0 is for unsolicited frames), and the
 response with that tag ends the wait; a late response to an earlier, timed-out request is counted
 (``stale``) and dropped. Idempotent requests (reads, writes of ``rw`` registers, STREAM) are
 resent up to ``retries`` times after a timeout; command strobes are never resent. RECORD frames
-are decoded in batches into :data:`hdl.record.RECORD_DTYPE` arrays and FAULT frames queued, apart
+are decoded in batches into :data:`contract.record.RECORD_DTYPE` arrays and FAULT frames queued, apart
 from the responses. Garbage and corrupt frames are skipped (the deframer resynchronises at the next
 flag) and counted. A RECORD whose sequence number is not after the last one received, by less
 than :data:`REORDER_WINDOW`, is a duplicate or arrived out of order: it is dropped and counted
@@ -26,9 +26,9 @@ import time
 
 import numpy as np
 
-from hdl.protocol import (PROTOCOL_VERSION, MAX_BURST, FrameType, ErrorCode, Deframer, Frame,
-                          encode_frame)
-from hdl.record import RECORD_BYTES, RECORD_DTYPE, decode_records
+from contract.protocol import (PROTOCOL_VERSION, MAX_BURST, FrameType, ErrorCode, Deframer, Frame,
+                               encode_frame)
+from contract.record import RECORD_BYTES, RECORD_DTYPE, decode_records
 
 from . import interrupt
 from .errors import LinkTimeout, ProtocolMismatch, CommandRejected

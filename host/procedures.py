@@ -19,6 +19,7 @@ import os
 
 import numpy as np
 
+from contract.registers import REGISTERS, Command
 from . import interrupt
 from .board import open_board
 from .errors import NfError, UsageError, FindFailed, LinkLost, NoBoard, DataFileError
@@ -321,7 +322,7 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
     b.set_platform_profile(inst.profile())
     b.stream(True)
     session.event("bias_turns", turns=inst.turns)
-    if not (b.read_reg("BIAS_STATUS") >> 20) & 1:
+    if not REGISTERS["BIAS_STATUS"].unpack(b.read_reg("BIAS_STATUS"))["motor_en"]:
         b.bias_start()
         session.event("bias_start")
         session.wait_records(1)     # the table runs (the first revolution is not a sample)
@@ -470,7 +471,6 @@ def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latit
 
 def _safe_stop(session):
     """Stop the platform and the bias table; errors (a lost link) are ignored."""
-    from hdl.registers import Command
     try:
         session.board.command(Command.PLAT_STOP | Command.BIAS_STOP)
     except Exception:
@@ -529,7 +529,6 @@ def status(*, device=None, sim=False, preset=None, seed=None, settings=None, lat
     try:
         st = dict(s.board.status())
         if registers:
-            from hdl.registers import REGISTERS
             st["registers"] = {r.name: s.board.read_reg(r.name) for r in REGISTERS
                                if r.access.value != "cmd"}
         return st

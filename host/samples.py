@@ -1,4 +1,4 @@
-"""Samples of one dwell, built from revolution records (:data:`hdl.record.RECORD_DTYPE`).
+"""Samples of one dwell, built from revolution records (:data:`contract.record.RECORD_DTYPE`).
 
 Sample ``i`` spans records ``i`` and ``i + 1`` (two successive mark crossings). Per sample:
 
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hdl.record import RECORD_DTYPE
+from contract.record import RECORD_DTYPE
 
 __all__ = ["Reason", "Samples", "samples_from_records", "interpolated_mark_angle",
            "calibrate_k", "KCalibration", "still_runs", "select_dwell", "dwell_records",

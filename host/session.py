@@ -101,7 +101,7 @@ class Session:
         return np.concatenate(self.parts) if self.parts else np.zeros(0, self.board_dtype())
 
     def board_dtype(self):
-        from hdl.record import RECORD_DTYPE
+        from contract.record import RECORD_DTYPE
         return RECORD_DTYPE
 
     def event(self, kind, **fields):

@@ -15,14 +15,15 @@ Without a URL the board is found by enumerating FTDI bridges through pyftdi
 
 import errno
 
+from contract.params import BAUD
 from .errors import NfError, NoBoard, PermissionDenied, LinkLost, UsageError
 
 __all__ = ["Transport", "DeviceTransport", "SerialTransport", "open_transport",
            "ftdi_candidates", "FTDI_BRIDGES", "DEFAULT_BAUD", "DEFAULT_POLL", "SIM_BUSY",
            "SIM_BUSY_LINE"]
 
-#: The board's UART rate, bit/s (hdl.instrument.InstrumentParams.baud).
-DEFAULT_BAUD = 3_000_000
+#: The board's UART rate, bit/s.
+DEFAULT_BAUD = BAUD
 #: How long a read waits for the first byte on a real transport, s.
 DEFAULT_POLL = 0.02
 #: (vendor id, product id, interface (1-based), pyftdi product name, board) of the bridges.

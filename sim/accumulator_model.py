@@ -2,13 +2,13 @@
 in plain Python integers, exact, and a literal implementation of eqs. 9-11 to check it against.
 
 Units: ``*_a`` sums are RLG counts times ``2**FRAC_BITS``; ``*_d`` sums are ticks. The records are
-dicts with the record's leaf field names (as :func:`hdl.record.record_from_int` gives); only
+dicts with the record's leaf field names (as :func:`contract.record.record_from_int` gives); only
 ``t_mark``, ``rlg_mark``, ``bias_delta`` and the flags named in
-:data:`hdl.accumulator.RECORD_FLAG_NAMES` are read.
+:data:`contract.accumulator.RECORD_FLAG_NAMES` are read.
 """
 
-from hdl.accumulator import (ACC_FLAG_NAMES, RECORD_FLAG_NAMES, FRAC_BITS, N_MAX, K_WIDTH)
-from hdl.params import COUNT_WIDTH, TIMEBASE_WIDTH, PHASE_WIDTH
+from contract.accumulator import ACC_FLAG_NAMES, RECORD_FLAG_NAMES, FRAC_BITS, N_MAX, K_WIDTH
+from contract.params import COUNT_WIDTH, TIMEBASE_WIDTH, PHASE_WIDTH
 
 __all__ = ["accumulate", "increments", "moving_average_literal", "params_ok", "flags_to_int",
            "flags_from_int"]

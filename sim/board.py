@@ -21,17 +21,19 @@ dropped, as a real bridge does when the host stops reading).
 
 from collections import deque
 
-from hdl.params import LOST_COUNT_WIDTH
-from hdl.latch import LOST_TOTAL_WIDTH
-from hdl.registers import REGISTERS, Command, FaultBit
+from contract.params import LOST_COUNT_WIDTH, LOST_TOTAL_WIDTH
+from contract.registers import REGISTERS, Command, FaultBit
 from .link_model import LinkModel
 from .regfile_model import RegisterFileModel
 
 __all__ = ["SimBoard"]
 
+_CORE_STATUS = REGISTERS["CORE_STATUS"]
+_STREAM_CTRL = REGISTERS["STREAM_CTRL"]
+
 
 class SimBoard:
-    """A board speaking :mod:`hdl.protocol`, backed by ``model`` (an
+    """A board speaking :mod:`contract.protocol`, backed by ``model`` (an
     :class:`sim.instrument_model.InstrumentModel`).
 
     ``idle_limit`` is the simulated time, in seconds, that one :meth:`read` runs forward at most
@@ -142,7 +144,7 @@ class SimBoard:
 
     def _latched(self, rec):
         depth = self.model.fifo_depth
-        streaming = self.regfile["STREAM_CTRL"] & 1
+        streaming = _STREAM_CTRL.unpack(self.regfile["STREAM_CTRL"])["enable"]
         if not streaming and len(self._fifo) >= depth:
             self.lost_total = (self.lost_total + 1) % (1 << LOST_TOTAL_WIDTH)
             self._pend_lost = min(self._pend_lost + 1, (1 << LOST_COUNT_WIDTH) - 1)
@@ -154,7 +156,7 @@ class SimBoard:
         self._drain()
 
     def _drain(self):
-        if self.regfile["STREAM_CTRL"] & 1:
+        if _STREAM_CTRL.unpack(self.regfile["STREAM_CTRL"])["enable"]:
             while self._fifo:
                 self._emit(self.link.record_frame(self._fifo.popleft()))
 
@@ -177,7 +179,8 @@ class SimBoard:
     def _read_status(self, reg):
         name = reg.name
         if name == "CORE_STATUS":
-            return self.model.status(name) | (len(self._fifo) << 8)
+            core = _CORE_STATUS.unpack(self.model.status(name))
+            return _CORE_STATUS.pack(**{**core, "fifo_level": len(self._fifo)})
         if name == "LOST_TOTAL":
             return self.lost_total
         if name == "FAULT_STATUS":

@@ -15,11 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hdl.core import PIN_NAMES
-from hdl.params import (CoreParams, SYNC_STAGES, TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH,
-                        SEQ_WIDTH, ERROR_COUNTER_WIDTH, LOST_COUNT_WIDTH)
-from hdl.latch import LOST_TOTAL_WIDTH
-from hdl.quadrature import quadrature_phase, REF_PHASE
+from contract.params import (PIN_NAMES, CoreParams, SYNC_STAGES, TIMEBASE_WIDTH, COUNT_WIDTH,
+                             PHASE_WIDTH, SEQ_WIDTH, ERROR_COUNTER_WIDTH, LOST_COUNT_WIDTH,
+                             LOST_TOTAL_WIDTH)
+from contract.quadrature import quadrature_phase, REF_PHASE
 
 __all__ = ["CoreModel", "ModelResult", "condition_line", "edges_from_levels"]
 
@@ -108,7 +107,7 @@ def _decode(lines, enable_from):
 
 @dataclass
 class ModelResult:
-    """Records (dicts of leaf record fields, as :func:`hdl.record.record_from_int` gives) and the
+    """Records (dicts of leaf record fields, as :func:`contract.record.record_from_int` gives) and the
     core's status at the end of the stimulus."""
     records: list
     lost_total: int

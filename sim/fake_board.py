@@ -12,7 +12,8 @@ appears or ``idle_limit`` seconds of simulated time pass. Behaviour, simplified 
   0-delta sample at each reversal; the RLG count gains ``rlg_cpr`` counts per revolution in the
   table's direction plus ``input_counts`` (the "input" part) plus small integer noise;
 * ``PLAT_GO``: the platform is moving for ``move_time`` seconds, then sits at ``PLAT_TARGET``
-  (settled); ``plat_stuck`` makes it fault with a timeout instead;
+  (settled); ``plat_stuck`` makes it fault with a timeout instead; ``dir`` is set at ``PLAT_GO``
+  as the gateware sets it (the sign of the move, PLAT_CONFIG ``dir_invert``);
 * ``ACC_START``: the accumulator's sums from the next ``ACC_N + 1`` records, by
   :func:`sim.accumulator_model.accumulate`;
 * records go out as RECORD frames while the stream is on, else into a FIFO of ``fifo_depth``;
@@ -28,12 +29,12 @@ import collections
 
 import numpy as np
 
-from hdl.accumulator import FRAC_BITS, N_MAX
-from hdl.protocol import PROTOCOL_VERSION, Deframer, crc16, stuff
-from hdl.record import record_from_int, record_to_int
-from hdl.registers import REGISTERS, MAGIC, GATEWARE_VERSION, Command, FaultBit, BoardFlag
-from hdl.sequencer import SeqState, SEQ_CAUSE_ESTOP, SEQ_CAUSE_DRIVE
-from hdl.motion import MotionState, MOT_CAUSE_TIMEOUT, MOT_CAUSE_ESTOP, MOT_CAUSE_DRIVE
+from contract.accumulator import FRAC_BITS, N_MAX
+from contract.protocol import PROTOCOL_VERSION, Deframer, crc16, stuff
+from contract.record import record_from_int, record_to_int
+from contract.registers import REGISTERS, MAGIC, GATEWARE_VERSION, Command, FaultBit, BoardFlag
+from contract.states import (SeqState, SEQ_CAUSE_ESTOP, SEQ_CAUSE_DRIVE, MotionState,
+                             MOT_CAUSE_TIMEOUT, MOT_CAUSE_ESTOP, MOT_CAUSE_DRIVE)
 from sim.accumulator_model import accumulate
 from sim.link_model import LinkModel
 from sim.regfile_model import RegisterFileModel
@@ -41,6 +42,7 @@ from sim.regfile_model import RegisterFileModel
 __all__ = ["FakeBoard", "counts_to_k_fixed"]
 
 _MASK32 = 0xFFFF_FFFF
+_R = REGISTERS
 
 
 class FakeBoard:
@@ -91,6 +93,7 @@ class FakeBoard:
         self.plat_done_at = None
         self.plat_settled = False
         self.plat_en = False
+        self.plat_dir = 0
         self.levels = 0                      # ESTOP / PLAT_DRIVE / BIAS_DRIVE input levels
         self.fault_sent = 0                  # fault bits already announced by a FAULT frame
         self.record_lost_flag = False
@@ -164,15 +167,19 @@ class FakeBoard:
         fifo = min(len(self.fifo), 255)
         values = {
             "TIMEBASE": self.now, "RLG_COUNT": self.rlg, "BIAS_COUNT": 0,
-            "PLAT_COUNT": self.plat_pos, "CORE_STATUS": (1 << 3) | (1 << 4) | (fifo << 8),
+            "PLAT_COUNT": self.plat_pos,
+            "CORE_STATUS": _R["CORE_STATUS"].pack(index_seen=1, plat_homed=1, fifo_level=fifo),
             "SEQ": self.seq, "LOST_TOTAL": self.lost_total,
-            "BIAS_STATUS": (int(self.bias_state) | (self.bias_turn << 8)
-                            | ((self.bias_state == SeqState.FAULT) << 16) | (self.bias_cause << 17)
-                            | (self._bias_running() << 20) | (self.bias_dir << 21)),
+            # the sequencer drives the motor exactly while it runs
+            "BIAS_STATUS": _R["BIAS_STATUS"].pack(
+                state=int(self.bias_state), turn=self.bias_turn,
+                fault=int(self.bias_state == SeqState.FAULT), fault_cause=self.bias_cause,
+                motor_en=int(self._bias_running()), motor_dir=self.bias_dir),
             "BIAS_REVERSALS": self.reversals,
-            "PLAT_STATUS": (int(self.plat_state) | (self._plat_moving() << 4)
-                            | (self.plat_settled << 5) | ((self.plat_state == MotionState.FAULT) << 6)
-                            | (self.plat_cause << 8) | (self.plat_en << 12)),
+            "PLAT_STATUS": _R["PLAT_STATUS"].pack(
+                state=int(self.plat_state), moving=int(self._plat_moving()),
+                settled=int(self.plat_settled), fault=int(self.plat_state == MotionState.FAULT),
+                fault_cause=self.plat_cause, enable=int(self.plat_en), dir=self.plat_dir),
             "PLAT_ERROR": self.regfile["PLAT_TARGET"] - self.plat_pos,
             "FAULT_STATUS": self._fault_status(),
             "LINK_FRAMES_OK": self.link.frames_ok, "LINK_CRC_ERRORS": self.link.crc_errors,
@@ -182,14 +189,14 @@ class FakeBoard:
         }
         if self.acc_out is not None:
             acc = self.acc_out
-            values["ACC_STATUS"] = (acc["busy"] | (acc["done"] << 1) | (acc["count"] << 2)
-                                    | (acc["flags"] << 16))
+            values["ACC_STATUS"] = _R["ACC_STATUS"].pack(
+                busy=int(acc["busy"]), done=int(acc["done"]), count=acc["count"], flags=acc["flags"])
             for key in ("sum_a", "sum_d", "start_a", "end_a", "start_d", "end_d"):
                 values["ACC_" + key.upper()] = acc[key]
         return values.get(name, 0)
 
     def _written(self, reg):
-        if reg.name == "STREAM_CTRL" and self.regfile["STREAM_CTRL"] & 1:
+        if reg.name == "STREAM_CTRL" and self._streaming():
             self._stream_flush = True
 
     def _command(self, reg, bits):
@@ -216,6 +223,7 @@ class FakeBoard:
             else:
                 self.plat_state, self.plat_en, self.plat_settled = MotionState.CRUISE, True, False
                 self.plat_done_at = self.now + self.move_ticks
+                self.plat_dir = self._go_dir()
         if bits & Command.ACC_START:
             self.acc_records = []
             self.acc_out = self._accumulate()
@@ -278,7 +286,7 @@ class FakeBoard:
                 self.acc_first_seq = fields["seq"]
             self.acc_records.append(_full_record(fields))
             self.acc_out = self._accumulate()
-        if self.regfile["STREAM_CTRL"] & 1 and not self.fifo:
+        if self._streaming() and not self.fifo:
             self.out += LinkModel.record_frame(fields)
         elif len(self.fifo) < self.fifo_depth:
             self.fifo.append(fields)
@@ -292,6 +300,21 @@ class FakeBoard:
         k -= (1 << 48) if k >> 47 else 0
         n, m = min(self.regfile["ACC_N"], N_MAX), min(self.regfile["ACC_M"], N_MAX)
         return accumulate(self.acc_records, n=n, m=m, k_fixed=k, bias_cpr=self.regfile["BIAS_CPR"])
+
+    def _streaming(self):
+        return _R["STREAM_CTRL"].unpack(self.regfile["STREAM_CTRL"])["enable"]
+
+    def _go_dir(self):
+        """``dir`` after PLAT_GO, as the gateware sets it (simplified): toward the main move
+        (PLAT_MOVE_STEPS) if it has steps, else toward the target (the final approach); unchanged
+        at the target. 1 = the encoder counting up, unless PLAT_CONFIG ``dir_invert``."""
+        steps = _wrap32(self.regfile["PLAT_MOVE_STEPS"])
+        error = _wrap32(self.regfile["PLAT_TARGET"]) - self.plat_pos
+        up = steps > 0 if steps else error > 0 if error else None
+        if up is None:
+            return self.plat_dir
+        invert = _R["PLAT_CONFIG"].unpack(self.regfile["PLAT_CONFIG"])["dir_invert"]
+        return int(up) ^ invert
 
     # --- faults ------------------------------------------------------------------------------
 

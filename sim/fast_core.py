@@ -3,7 +3,7 @@
 :class:`FastCore` gives, mark by mark, what :class:`sim.core_model.CoreModel` gives for the pin
 levels of the same :mod:`sim.trajectory` objects, field for field, with a few crossing searches
 per record instead of one event per pin edge. The pipeline timing is the core's
-(:meth:`hdl.params.CoreParams.latency`): a pin change at tick ``tau`` reaches the latch in cycle
+(:meth:`contract.params.CoreParams.latency`): a pin change at tick ``tau`` reaches the latch in cycle
 ``tau + SYNC_STAGES + hold + 1``, so with ``L_x`` the latency of encoder ``x`` a mark crossing at
 pin tick ``c`` is latched in cycle ``M = c + L_bias`` and sees
 
@@ -28,8 +28,9 @@ it keeps sets ``lost = 1`` and ``lost_count = min(records dropped since the last
 from bisect import bisect_right
 from dataclasses import dataclass
 
-from hdl.emulator import ONE
-from hdl.params import CoreParams, SYNC_STAGES, TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH, SEQ_WIDTH
+from contract.emulator import ONE
+from contract.params import (CoreParams, SYNC_STAGES, TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH,
+                             SEQ_WIDTH)
 
 __all__ = ["FastCore", "Mark", "ControlSchedule"]
 
@@ -46,7 +47,7 @@ class Mark:
     ``tick``: pin tick of the crossing (``t_mark - timebase_init``); ``cycle``: the cycle in
     which the latch takes it; ``strobe``: ``cycle + 1``, when the core's ``mark`` output and
     ``mark_record`` show it (what the sequencer and accumulator consume); ``up``: direction;
-    ``record``: the record fields as :func:`hdl.record.record_from_int` gives them.
+    ``record``: the record fields as :func:`contract.record.record_from_int` gives them.
     """
     tick: int
     cycle: int

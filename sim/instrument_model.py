@@ -24,12 +24,11 @@ from bisect import bisect_left, bisect_right
 
 import numpy as np
 
-from hdl.accumulator import LATENCY as ACC_LATENCY
-from hdl.registers import Command, FaultBit
-from hdl.sequencer import SeqState
+from contract.accumulator import LATENCY as ACC_LATENCY
+from contract.registers import REGISTERS, Command, FaultBit
+from contract.states import SeqState, MotionState as S
 from .accumulator_model import accumulate
 from .motion_model import MotionModel
-from hdl.motion import MotionState as S
 from .platform_moves import move_step_ticks
 from .sequencer_model import SequencerModel
 
@@ -380,14 +379,16 @@ class InstrumentModel:
             return self._core_status(name)
         if name == "BIAS_STATUS":
             s = self.seq
-            return (int(s.state) | (s.turn << 8) | (s.fault << 16) | (s.fault_cause << 17)
-                    | (s.motor_en << 20) | (s.motor_dir << 21))
+            return REGISTERS["BIAS_STATUS"].pack(
+                state=int(s.state), turn=s.turn, fault=s.fault, fault_cause=s.fault_cause,
+                motor_en=s.motor_en, motor_dir=s.motor_dir)
         if name == "BIAS_REVERSALS":
             return self.seq.reversals
         if name == "PLAT_STATUS":
             o = self.motion.outputs()
-            return (o["state"] | (o["moving"] << 4) | (o["settled"] << 5) | (o["fault"] << 6)
-                    | (o["fault_cause"] << 8) | (o["enable"] << 12) | (o["dir"] << 13))
+            return REGISTERS["PLAT_STATUS"].pack(
+                state=o["state"], moving=o["moving"], settled=o["settled"], fault=o["fault"],
+                fault_cause=o["fault_cause"], enable=o["enable"], dir=o["dir"])
         if name == "PLAT_ERROR":
             return self.motion.error & 0xFFFF_FFFF
         if name == "PLAT_STEPS":
@@ -402,8 +403,9 @@ class InstrumentModel:
             return self._plat_count & 0xFFFF_FFFF
         if name == "SEQ":
             return fc.marks & 0xFFFF_FFFF
-        if name == "CORE_STATUS":
-            return (int(fc.index_tick is not None) << 3) | (int(fc._plat_index is not None) << 4)
+        if name == "CORE_STATUS":           # no decoder errors in the twin; the FIFO is sim.board's
+            return REGISTERS["CORE_STATUS"].pack(index_seen=int(fc.index_tick is not None),
+                                                 plat_homed=int(fc._plat_index is not None))
         if not fc._started or t <= fc._quiet():
             return 0
         if name == "RLG_COUNT":
@@ -426,8 +428,8 @@ class InstrumentModel:
         if not self._acc_armed:
             out = dict(out, busy=False, done=False)
         if name == "ACC_STATUS":
-            return (int(out["busy"]) | (int(out["done"]) << 1) | (out["count"] << 2)
-                    | (out["flags"] << 16))
+            return REGISTERS["ACC_STATUS"].pack(busy=int(out["busy"]), done=int(out["done"]),
+                                                count=out["count"], flags=out["flags"])
         key = {"ACC_SUM_A": "sum_a", "ACC_SUM_D": "sum_d", "ACC_START_A": "start_a",
                "ACC_END_A": "end_a", "ACC_START_D": "start_d", "ACC_END_D": "end_d"}[name]
         return out[key] % (1 << 96)

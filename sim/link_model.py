@@ -4,10 +4,10 @@ notion of the gateware's busy time)."""
 
 import struct
 
-from hdl.protocol import (PROTOCOL_VERSION, MAX_BURST, FrameType, ErrorCode, Deframer,
-                          encode_frame)
-from hdl.record import encode_record
-from hdl.registers import REGISTERS
+from contract.protocol import (PROTOCOL_VERSION, MAX_BURST, FrameType, ErrorCode, Deframer,
+                               encode_frame)
+from contract.record import encode_record
+from contract.registers import REGISTERS
 
 __all__ = ["LinkModel"]
 

@@ -25,8 +25,9 @@ In a closed loop (a board model with platform physics)::
                 ...
 """
 
-from hdl.motion import (MotionState as S, MOT_CAUSE_TIMEOUT, MOT_CAUSE_FOLLOW, MOT_CAUSE_ESTOP,
-                        MOT_CAUSE_DRIVE, velocity_cap)
+from contract.states import (MotionState as S, MOT_CAUSE_TIMEOUT, MOT_CAUSE_FOLLOW, MOT_CAUSE_ESTOP,
+                             MOT_CAUSE_DRIVE)
+from contract.params import velocity_cap
 
 __all__ = ["MotionModel", "OUTPUTS", "STROBES", "LEVELS", "floor_sum"]
 

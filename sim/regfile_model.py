@@ -2,7 +2,7 @@
 ``rw`` values masked to their width, ``cmd`` writes delivered as pulses, ``ro`` values from a
 callback, the one shadow shared by the wide ``ro`` registers latched when a first word is read."""
 
-from hdl.registers import REGISTERS, Access
+from contract.registers import REGISTERS, Access
 
 __all__ = ["RegisterFileModel"]
 

@@ -10,8 +10,8 @@ cycle ``n + 1`` on. :meth:`SequencerModel.run` replays an input event list and r
 output changes as ``(tick, name, value)`` with the tick from which the new value shows.
 """
 
-from hdl.sequencer import (SeqState, SEQ_CAUSE_TIMEOUT, SEQ_CAUSE_ESTOP, SEQ_CAUSE_DRIVE,
-                           REVERSALS_WIDTH, TURNS_WIDTH)
+from contract.states import SeqState, SEQ_CAUSE_TIMEOUT, SEQ_CAUSE_ESTOP, SEQ_CAUSE_DRIVE
+from contract.params import REVERSALS_WIDTH, TURNS_WIDTH
 
 __all__ = ["SequencerModel", "OUTPUTS", "STROBES", "LEVELS"]
 

@@ -1,18 +1,13 @@
 """Pin-level stimulus: quadrature channels from positions, glitches, illegal jumps.
 
 Everything here speaks the form the core model and the benches take: per pin, a sorted list of
-``(tick, level)`` level changes, pins low before the first.
+``(tick, level)`` level changes, pins low before the first. The channel convention is
+:mod:`contract.quadrature`'s.
 """
 
 import numpy as np
 
-__all__ = ["channel_levels", "quadrature_edges", "normalize", "add_pulse", "add_jump", "merge_pins"]
-
-
-def channel_levels(position):
-    """(A, B) levels at ``position`` counts (x4): counting up, A leads B (see hdl.quadrature)."""
-    u = position % 4
-    return int(u in (1, 2)), int(u in (2, 3))
+__all__ = ["quadrature_edges", "normalize", "add_pulse", "add_jump", "merge_pins"]
 
 
 def normalize(transitions):

@@ -25,9 +25,9 @@ Valid stimulus (what the acquisition core's glitch filters need; :mod:`sim.fast_
 it): successive position changes of each encoder at least ``hold`` ticks apart, i.e.
 
 - bias table: ``omega_max + max|ripple| <= 2**(64 - bias_cpr_log2) // bias_hold``
-  (:meth:`hdl.emulator.EmulatorParams.max_omega`);
+  (:meth:`contract.emulator.EmulatorParams.max_omega`);
 - RLG: ``|omega*rlg_cpr + r| <= (2**64 - |quad_skew|) // rlg_hold`` at every tick
-  (:meth:`~hdl.emulator.EmulatorParams.max_rlg_rate`);
+  (:meth:`~contract.emulator.EmulatorParams.max_rlg_rate`);
 - platform: ``plat_step_inc <= 2**32`` and counted step edges at least ``plat_hold`` ticks apart;
 - no position change in ticks ``0 .. startup_cycles + max hold`` (the core's start-up).
 
@@ -39,7 +39,7 @@ from bisect import bisect_right, bisect_left
 
 import numpy as np
 
-from hdl.emulator import ONE, PLAT_ONE
+from contract.emulator import ONE, PLAT_ONE
 
 __all__ = ["TableTrajectory", "RlgTrajectory", "PlatformTrajectory", "Crossing"]
 
@@ -171,7 +171,7 @@ class _AffineRate:
 class TableTrajectory(_AffineRate):
     """Bias-table angle ``theta`` (2^-64 rev) and velocity ``omega`` (2^-64 rev/tick) under the
     drive changes given by :meth:`set_drive`; the emulator parameters are ``params``
-    (:class:`hdl.emulator.EmulatorParams`).
+    (:class:`contract.emulator.EmulatorParams`).
 
     Without servo ripple a drive change gives at most two segments (ramp, then constant). With
     ripple (``params.ripple``) the target changes at every sector boundary the angle crosses

@@ -1,7 +1,7 @@
 """From a preset to a running twin: emulator and core parameters, physics models, the board.
 
 :func:`build_setup` turns a :class:`sim.preset.Preset` into the integers of the emulator
-(:class:`hdl.emulator.EmulatorParams`, docs/twin.md §1) and the physics objects the instrument
+(:class:`contract.emulator.EmulatorParams`, docs/twin.md §1) and the physics objects the instrument
 model calls; :func:`make_board` gives a :class:`sim.board.SimBoard` ready to be served or used
 in-process; :func:`board_from_options` is what ``nf-host sim-board`` and ``--sim`` call.
 """
@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hdl.emulator import EmulatorParams, ONE, PLAT_ONE
-from hdl.params import CoreParams
-from hdl.protocol import PROTOCOL_VERSION
-from hdl.registers import REGISTERS, BoardFlag
+from contract.emulator import EmulatorParams, ONE, PLAT_ONE
+from contract.params import CoreParams
+from contract.protocol import PROTOCOL_VERSION
+from contract.registers import REGISTERS, BoardFlag
 from .fast_core import FastCore
 from .physics.platform import PlatformModel
 from .physics.rlg import RlgModel
@@ -38,7 +38,7 @@ def _log2_exact(n, what):
 
 
 def ripple_offsets(table, *, clock_hz):
-    """The emulator's servo-ripple table (:attr:`hdl.emulator.EmulatorParams.ripple`, 2^-64 rev
+    """The emulator's servo-ripple table (:attr:`contract.emulator.EmulatorParams.ripple`, 2^-64 rev
     per tick per sector) of :class:`sim.physics.table.TableParams` ``table`` at ``clock_hz``:
     each sector's mean ripple (:func:`sim.physics.table.ripple_sector_rates`); empty when the
     amplitude is 0."""
@@ -152,8 +152,8 @@ def build_setup(preset="paper", *, seed=None, overrides=None, fast_moves=True):
 
 
 def replay_setup(*, clock_hz, emulator, core, step_width, schedule, ident=None):
-    """A :class:`TwinSetup` without physics: emulator (:class:`hdl.emulator.EmulatorParams`)
-    and core (:class:`hdl.params.CoreParams`) parameters as built, the RLG input rate from
+    """A :class:`TwinSetup` without physics: emulator (:class:`contract.emulator.EmulatorParams`)
+    and core (:class:`contract.params.CoreParams`) parameters as built, the RLG input rate from
     ``schedule`` (:class:`RateSchedule`), platform moves stepped exactly (``fast_moves`` off).
     For replaying an RTL bench's inputs on the board model."""
     return TwinSetup(

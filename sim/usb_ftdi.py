@@ -37,6 +37,8 @@ from usb.backend import IBackend
 from usb.core import USBError
 from usb.util import SPEED_FULL, SPEED_HIGH
 
+from contract.params import BAUD
+
 __all__ = ["FtdiChip", "EmulatedBackend", "emulated_usb", "get_backend", "ft231x", "ft2232h",
            "decode_baudrate", "MODEM_STATUS_IDLE"]
 
@@ -116,7 +118,7 @@ class FtdiChip:
     _addresses = itertools.count(2)
 
     def __init__(self, model, devices, *, serial=None, manufacturer="FTDI", product=None,
-                 baud=3_000_000, bus=1, address=None):
+                 baud=BAUD, bus=1, address=None):
         if model not in ("ft231x", "ft2232h"):
             raise ValueError(f"unknown FTDI model {model!r}")
         self.model = model

@@ -5,8 +5,8 @@ case, and its flag and dwell rules."""
 import numpy as np
 import pytest
 
-from hdl.accumulator import (WIDTHS, FRAC_BITS, N_MAX, ACC_FLAG_NAMES, RECORD_FLAG_NAMES,
-                             K_WIDTH)
+from hdl.accumulator import WIDTHS
+from contract.accumulator import FRAC_BITS, N_MAX, ACC_FLAG_NAMES, RECORD_FLAG_NAMES, K_WIDTH
 from sim.accumulator_model import (accumulate, moving_average_literal, increments, flags_from_int,
                                    flags_to_int)
 

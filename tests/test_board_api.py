@@ -4,10 +4,10 @@ registers by name, configuration units, bias, platform, accumulator, records, fa
 import numpy as np
 import pytest
 
-from hdl.accumulator import FRAC_BITS
-from hdl.protocol import PROTOCOL_VERSION
-from hdl.record import record_from_int, record_to_int
-from hdl.registers import REGISTERS, MAGIC, GATEWARE_VERSION, BoardFlag, FaultBit
+from contract.accumulator import FRAC_BITS
+from contract.protocol import PROTOCOL_VERSION
+from contract.record import record_from_int, record_to_int
+from contract.registers import REGISTERS, MAGIC, GATEWARE_VERSION, BoardFlag, FaultBit
 from host.board import Board, PlatformProfile, open_board, fault_error
 from host.errors import (ProtocolMismatch, GatewareMismatch, NoBoard, LinkTimeout, BiasFault,
                          PlatformFault, EStop, RecordLoss, DeviceFault)

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from hdl.params import CoreParams, SYNC_STAGES
+from contract.params import CoreParams, SYNC_STAGES
 from sim.core_model import CoreModel, condition_line, edges_from_levels
-from sim.stimulus import quadrature_edges, channel_levels
+from sim.stimulus import quadrature_edges
+from contract.quadrature import channel_levels
 
 
 @pytest.mark.parametrize("hold", [1, 3, 8])

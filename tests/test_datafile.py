@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from hdl.record import RECORD_BYTES, RECORD_DTYPE, decode_records, record_from_int
+from contract.record import RECORD_BYTES, RECORD_DTYPE, decode_records, record_from_int
 from host.datafile import (DataWriter, FORMAT_NAME, HEAD_BYTES, decode_with_layout, encode_with_layout,
                            layout_dtype, parse_datafile, read_datafile, record_layout)
 from host.errors import DataFileError

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hdl.accumulator import RECORD_FLAG_NAMES, N_MAX
-from hdl.record import RECORD_DTYPE
+from contract.accumulator import RECORD_FLAG_NAMES, N_MAX
+from contract.record import RECORD_DTYPE
 from host.estimators import (NoiseModel, estimate_noise, ordinary_average, moving_average,
                              interpolated_average, optimal, default_m, quantization_term,
                              moving_average_weights, gateware_sums, rate_from_gateware_sums,

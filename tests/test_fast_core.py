@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from bench_params import CORE_PARAMS
-from hdl.core import PIN_NAMES
-from hdl.emulator import EmulatorParams, ONE
+from contract.params import PIN_NAMES
+from contract.emulator import EmulatorParams, ONE
 from sim.core_model import CoreModel, edges_from_levels
 from sim.fast_core import FastCore, ControlSchedule
-from sim.stimulus import channel_levels
+from contract.quadrature import channel_levels
 from sim.trajectory import TableTrajectory, RlgTrajectory, PlatformTrajectory
 
 K = 6                                   # 64 bias counts per revolution

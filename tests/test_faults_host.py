@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from hdl.protocol import (Deframer, FLAG, ESC, FrameType, PROTOCOL_VERSION, encode_frame)
-from hdl.record import RECORD_BYTES, RECORD_DTYPE, decode_record, encode_record
-from hdl.registers import GATEWARE_VERSION, MAGIC
+from contract.protocol import Deframer, FLAG, ESC, FrameType, PROTOCOL_VERSION, encode_frame
+from contract.record import RECORD_BYTES, RECORD_DTYPE, decode_record, encode_record
+from contract.registers import GATEWARE_VERSION, MAGIC
 from host import procedures
 from host.cli import main
 from host.datafile import read_datafile

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 import sim.twin
-from hdl.motion import MotionState, MOT_CAUSE_FOLLOW
-from hdl.protocol import Deframer, FLAG, FrameType
-from hdl.record import decode_records
-from hdl.registers import FaultBit
-from hdl.sequencer import SeqState, SEQ_CAUSE_ESTOP, SEQ_CAUSE_DRIVE
+from contract.states import (MotionState, MOT_CAUSE_FOLLOW, SeqState, SEQ_CAUSE_ESTOP,
+                             SEQ_CAUSE_DRIVE)
+from contract.protocol import Deframer, FLAG, FrameType
+from contract.record import decode_records
+from contract.registers import FaultBit
 from host import procedures
 from host.cli import main
 from host.datafile import read_datafile

@@ -6,10 +6,10 @@ import struct
 import numpy as np
 import pytest
 
-from hdl.protocol import (PROTOCOL_VERSION, Deframer, FrameType, ErrorCode, encode_frame, stuff,
-                          crc16)
-from hdl.record import encode_record, RECORD_FIELDS, FLAG_FIELDS
-from hdl.registers import REGISTERS, MAGIC, Command, FaultBit
+from contract.protocol import (PROTOCOL_VERSION, Deframer, FrameType, ErrorCode, encode_frame,
+                               stuff, crc16)
+from contract.record import encode_record, RECORD_FIELDS, FLAG_FIELDS
+from contract.registers import REGISTERS, MAGIC, Command, FaultBit
 from host.errors import LinkTimeout, ProtocolMismatch, CommandRejected
 from host.link import Link
 from host.transport import DeviceTransport

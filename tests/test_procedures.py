@@ -19,10 +19,9 @@ import pytest
 import host.cli
 import sim.twin
 from host.coarse import FINE_TURNS
-from hdl.motion import MotionState
-from hdl.protocol import Deframer, FrameType, encode_frame, FLAG, ESC, PROTOCOL_VERSION
-from hdl.record import decode_records, decode_record, encode_record
-from hdl.sequencer import SeqState
+from contract.states import MotionState, SeqState
+from contract.protocol import Deframer, FrameType, encode_frame, FLAG, ESC, PROTOCOL_VERSION
+from contract.record import decode_records, decode_record, encode_record
 from host import procedures
 from host.cli import main
 from host.datafile import read_datafile

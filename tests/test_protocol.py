@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from hdl.protocol import (crc16, stuff, encode_frame, decode_content, Deframer, Frame, FrameType,
-                          ProtocolError, FLAG, ESC, MAX_CONTENT, read_command)
-from hdl.registers import REGISTERS, registers_markdown, Access
+from contract.protocol import (crc16, stuff, encode_frame, decode_content, Deframer, Frame,
+                               FrameType, ProtocolError, FLAG, ESC, MAX_CONTENT, read_command)
+from contract.registers import REGISTERS, registers_markdown, Access
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,17 +1,19 @@
-"""The record layout's codecs against Amaranth's own packing and against each other."""
+"""The record layout's codecs (contract.record) against Amaranth's own packing of the gateware's
+layout (hdl.record) and against each other."""
 
 import numpy as np
 import pytest
 
-from hdl.record import (RECORD_LAYOUT, RECORD_BYTES, RECORD_DTYPE, FLAG_FIELDS, RECORD_FIELDS,
-                        record_to_int, record_from_int, encode_record, decode_record, decode_records)
+from hdl.record import RECORD_LAYOUT
+from contract.record import (RECORD_BYTES, RECORD_DTYPE, FLAG_FIELDS, RECORD_FIELDS, record_to_int,
+                             record_from_int, encode_record, decode_record, decode_records)
 
 
 def random_fields(rng):
     out = {}
     for name in RECORD_DTYPE.names:
         dt = RECORD_DTYPE[name]
-        width = {f.name: f.shape.width for f in FLAG_FIELDS + RECORD_FIELDS if f.shape is not None}[name]
+        width = {f.name: f.width for f in FLAG_FIELDS + RECORD_FIELDS if f.name != "flags"}[name]
         raw = int(rng.integers(0, 1 << min(width, 63))) | (int(rng.integers(0, 2)) << (width - 1))
         if dt.kind == "i" and raw >> (width - 1):
             raw -= 1 << width

@@ -5,7 +5,7 @@ import random
 
 from amaranth.sim import Simulator
 
-from hdl.record import RECORD_BYTES, encode_record, record_from_int
+from contract.record import RECORD_BYTES, encode_record, record_from_int
 from hdl.record_dump import RecordDump
 
 

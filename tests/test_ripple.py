@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 from scipy.optimize import brentq
 
-from hdl.emulator import EmulatorParams, ONE
+from contract.emulator import EmulatorParams, ONE
 from host.board import open_board
 from host.cli import main
 from sim.physics.table import TableParams, ripple_sector_rates

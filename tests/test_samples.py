@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from hdl.record import RECORD_DTYPE
+from contract.record import RECORD_DTYPE
 
 
 def direction_pattern(turns, cycles, *, roll=0):

@@ -6,8 +6,8 @@ import socket
 
 import pytest
 
-from hdl.protocol import encode_frame, FrameType
-from hdl.registers import MAGIC
+from contract.protocol import encode_frame, FrameType
+from contract.registers import MAGIC
 from host.board import open_board
 from host.errors import UsageError, LinkLost
 from sim.fake_board import FakeBoard
@@ -104,7 +104,7 @@ def test_each_client_gets_a_fresh_board(server):
 def test_server_passes_bytes_unchanged(server):
     """A raw client: the exact response bytes of the link model come back."""
     host, port = server.address
-    from hdl.protocol import read_command
+    from contract.protocol import read_command
     with socket.create_connection((host, port), timeout=5) as s:
         s.sendall(read_command(42, 0))
         want = encode_frame(FrameType.READ_DATA, 42, bytes([0, 0, 1]) + MAGIC.to_bytes(4, "little"))

@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from hdl.protocol import FLAG, ESC, read_command
-from hdl.registers import MAGIC
+from contract.protocol import FLAG, ESC, read_command
+from contract.registers import MAGIC
 from host.board import open_board
 from host.cli import main
 from host.errors import NoBoard

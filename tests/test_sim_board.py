@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hdl.accumulator import FRAC_BITS
-from hdl.registers import Command
+from contract.accumulator import FRAC_BITS
+from contract.registers import Command
 from host.board import open_board
 from host.estimators import gateware_sums
 from host.samples import k_to_fixed
@@ -130,7 +130,7 @@ def test_estop_cuts_a_fast_move_short():
     controller reports the fault, as the gateware would."""
     dev, b = _board(seed=6)
     from host.procedures import Instrument
-    from hdl.registers import Command
+    from contract.registers import Command
     inst = Instrument.from_preset(dev.model.twin.preset)
     b.configure(bias_turns=8, bias_cpr=16384, mark_pos=0)
     b.set_platform_profile(inst.profile())

@@ -5,8 +5,8 @@ import random
 
 import pytest
 
-from hdl.emulator import EmulatorParams, ONE
-from sim.stimulus import channel_levels
+from contract.emulator import EmulatorParams, ONE
+from contract.quadrature import channel_levels
 from sim.trajectory import TableTrajectory, RlgTrajectory, PlatformTrajectory
 
 N = 2500
@@ -298,7 +298,7 @@ def test_set_drive_and_rate_order():
 
 def test_platform_truncate_takes_back_later_steps():
     """truncate() restores the state as if the later steps had never been added."""
-    from hdl.emulator import EmulatorParams
+    from contract.emulator import EmulatorParams
     p = EmulatorParams(plat_step_inc=3 << 30, plat_cpr_log2=4, plat_index_pos=2, pi0=0)
     a, b = PlatformTrajectory(p), PlatformTrajectory(p)
     ticks = list(range(10, 400, 7))

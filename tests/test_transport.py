@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from usb.core import USBError
 
-from hdl.protocol import Deframer, FrameType, read_command
-from hdl.registers import REGISTERS, MAGIC
+from contract.protocol import Deframer, FrameType, read_command
+from contract.registers import REGISTERS, MAGIC
 from host import errors
 from host.errors import NoBoard, PermissionDenied, LinkLost, UsageError
 from host.transport import (DeviceTransport, open_transport, ftdi_candidates, _errno_of,

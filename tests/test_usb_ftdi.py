@@ -8,7 +8,7 @@ import usb.core
 import usb.util
 from pyftdi.ftdi import Ftdi
 
-from hdl.registers import MAGIC
+from contract.registers import MAGIC
 from host.board import open_board
 from host.errors import LinkLost, LinkTimeout, PermissionDenied
 from host.link import Link

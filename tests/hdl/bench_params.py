@@ -1,6 +1,6 @@
 """Parameters of the gateware benches, in one place for the pytest runners and the cocotb modules."""
 
-from hdl.params import CoreParams
+from contract.params import CoreParams
 
 #: The acquisition core as the core bench builds it: short filters so that many revolutions fit
 #: in a short run, a small FIFO, and every counter starting near its wrap-around.

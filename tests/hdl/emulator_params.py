@@ -3,7 +3,7 @@
 import dataclasses
 import math
 
-from hdl.emulator import EmulatorParams, ONE
+from contract.emulator import EmulatorParams, ONE
 
 #: A scaled instrument: 64 bias counts per revolution at 8 ticks per count and a 64-tick
 #: acceleration, 150 RLG counts per revolution (about 0.3 count per tick), a skewed RLG readout.

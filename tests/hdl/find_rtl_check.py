@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from hdl.registers import REGISTERS
+from contract.registers import REGISTERS
 from sim.instrument_model import InstrumentModel
 from sim.physics.earth import OMEGA_E
 from sim.twin import RateSchedule, replay_setup

@@ -30,8 +30,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from hdl.emulator import ONE, PLAT_ONE
-from hdl.registers import BoardFlag
+from contract.emulator import ONE, PLAT_ONE
+from contract.registers import BoardFlag
 from host.session import Instrument
 from host.solvers import horizontal_earth_rate
 from sim.physics.earth import earth_rate

@@ -18,9 +18,9 @@ import cocotb
 from cocotb.task import resume
 from cocotb.triggers import Event, First, Timer
 
-from hdl.protocol import Deframer, FrameType
-from hdl.record import decode_record
-from hdl.registers import REGISTERS
+from contract.protocol import Deframer, FrameType
+from contract.record import decode_record
+from contract.registers import REGISTERS
 from tb_common import PERIOD_NS, uart_receive
 
 __all__ = ["UartHost", "RtlDevice"]

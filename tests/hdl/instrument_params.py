@@ -3,7 +3,7 @@
 from dataclasses import replace
 
 from hdl.instrument import InstrumentParams
-from hdl.params import CoreParams
+from contract.params import CoreParams
 
 #: The board as the bench builds it: a fast UART (4 clock cycles per bit) and short filters.
 PARAMS = InstrumentParams(

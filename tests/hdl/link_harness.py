@@ -8,7 +8,7 @@ from amaranth.lib.wiring import In, Out
 from hdl.link import Link
 from hdl.record import RECORD_LAYOUT
 from hdl.regfile import RegisterFile, port_name
-from hdl.registers import REGISTERS, Access
+from contract.registers import REGISTERS, Access
 
 
 def ro_value(reg):

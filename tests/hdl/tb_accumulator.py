@@ -18,9 +18,10 @@ import random
 import cocotb
 from cocotb.triggers import Timer
 
-from hdl.accumulator import (LATENCY, ACC_FLAG_NAMES, RECORD_FLAG_NAMES, WIDTHS, N_MAX, K_WIDTH,
-                             SUM_NAMES, SUM_WIDTH)
-from hdl.record import record_to_int, RECORD_DTYPE
+from contract.accumulator import (LATENCY, ACC_FLAG_NAMES, RECORD_FLAG_NAMES, N_MAX, K_WIDTH,
+                                  SUM_NAMES, SUM_WIDTH)
+from hdl.accumulator import WIDTHS
+from contract.record import record_to_int, RECORD_DTYPE
 from sim.accumulator_model import accumulate
 from tb_common import ClockedTB, PERIOD_NS, bench_config
 from accumulator_params import (ACC_SEED, ACC_RANDOM_DWELLS, ACC_MID_CHECK_FRACTION,

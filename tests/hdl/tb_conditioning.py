@@ -14,7 +14,7 @@ import random
 import cocotb
 from cocotb.triggers import RisingEdge, ReadOnly
 
-from hdl.params import SYNC_STAGES
+from contract.params import SYNC_STAGES
 from sim.core_model import condition_line
 from sim.stimulus import normalize
 from tb_common import ClockedTB, PinDriver, bench_config, PERIOD_NS

@@ -5,8 +5,9 @@ import cocotb
 import numpy as np
 from cocotb.triggers import RisingEdge, ReadOnly, with_timeout
 
-from hdl.params import CoreParams
-from hdl.record import record_from_int, RECORD_LAYOUT
+from contract.params import CoreParams
+from contract.record import record_from_int
+from hdl.record import RECORD_LAYOUT
 from sim.core_model import CoreModel
 from tb_common import ClockedTB, PinDriver, StreamMonitor, StrobeMonitor, bench_config
 from bench_params import BIAS_CPR, MARK_POS, SEED, RANDOM_RLG_EDGES

@@ -8,7 +8,7 @@ import cocotb
 from cocotb.triggers import ReadOnly, FallingEdge
 import math
 
-from hdl.emulator import EmulatorParams, ONE
+from contract.emulator import EmulatorParams, ONE
 from sim.trajectory import TableTrajectory, RlgTrajectory, PlatformTrajectory
 from tb_common import ClockedTB, PinDriver, PERIOD_NS, bench_config
 from emulator_params import TICKS, SEED

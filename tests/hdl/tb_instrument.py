@@ -8,13 +8,12 @@ import struct
 import cocotb
 from cocotb.triggers import Timer, RisingEdge
 
-from hdl.protocol import FrameType, Deframer, read_command, write_command, stream_command
-from hdl.record import decode_record
-from hdl.registers import REGISTERS, MAGIC, GATEWARE_VERSION, Command, FaultBit
-from hdl.sequencer import SeqState
-from hdl.motion import MotionState
+from contract.protocol import FrameType, Deframer, read_command, write_command, stream_command
+from contract.record import decode_record
+from contract.registers import REGISTERS, MAGIC, GATEWARE_VERSION, Command, FaultBit
+from contract.states import SeqState, MotionState, MOT_CAUSE_ESTOP
 import sim.accumulator_model as acc_model
-from sim.stimulus import channel_levels
+from contract.quadrature import channel_levels
 from tb_common import ClockedTB, PERIOD_NS, uart_send, uart_receive
 from instrument_params import (PARAMS, BIAS_CPR, BIAS_GAP, RLG_GAP, RLG_PER_REV, OVERRUN,
                                BAD_FRAMES)
@@ -215,11 +214,15 @@ async def bias_runs_and_records_stream(dut):
         if r1["bias_delta"] and not r1["first"]:
             increment = r1["rlg_mark"] - r0["rlg_mark"] - RLG_PER_REV * (r1["bias_delta"] // BIAS_CPR)
             assert abs(increment - RLG_PER_REV / 97) <= 1.2, increment
-    status = await tb.read("BIAS_STATUS")
-    assert status & 7 in (SeqState.FORWARD, SeqState.BACKWARD)
+    bias = REGISTERS["BIAS_STATUS"].unpack(await tb.read("BIAS_STATUS"))
+    assert bias["state"] in (SeqState.FORWARD, SeqState.BACKWARD), bias
+    # the contract's bitfields: the motor runs, in the state's direction, no fault
+    assert bias["motor_en"] == 1 and bias["motor_dir"] == (bias["state"] == SeqState.FORWARD)
+    assert bias["fault"] == bias["fault_cause"] == 0 and bias["turn"] <= turns + 1, bias
     assert await tb.read("BIAS_REVERSALS") >= 3
     await tb.command(Command.BIAS_STOP)
-    assert (await tb.read("BIAS_STATUS")) & 7 == SeqState.IDLE
+    bias = REGISTERS["BIAS_STATUS"].unpack(await tb.read("BIAS_STATUS"))
+    assert bias["state"] == SeqState.IDLE and bias["motor_en"] == 0, bias
 
 
 @cocotb.test()
@@ -236,8 +239,8 @@ async def accumulator_matches_model(dut):
     await run_bias(tb, turns=3, revs=3)
     await tb.command(Command.ACC_START)
     await Timer((n + 3) * BIAS_CPR * BIAS_GAP * PERIOD_NS, unit="ns")
-    status = await tb.read("ACC_STATUS")
-    assert status & 2, f"accumulator not done: {status:#x}"
+    status = REGISTERS["ACC_STATUS"].unpack(await tb.read("ACC_STATUS"))
+    assert status["done"] and not status["busy"] and status["count"] == n, status
     first = await tb.read("ACC_FIRST_SEQ")
     by_seq = {r["seq"]: r for r in tb.records}
     dwell = [by_seq[first + i] for i in range(n + 1)]
@@ -269,12 +272,15 @@ async def platform_move_settles(dut):
     target = 300
     await setup_motion(tb, target=target, steps=290)         # the host's ratio is 3 % short
     await tb.command(Command.PLAT_GO)
+    plat = REGISTERS["PLAT_STATUS"]
     for _ in range(100):
         await Timer(20, unit="us")
-        status = await tb.read("PLAT_STATUS")
-        if status & 0xF == MotionState.DONE or status & (1 << 6):
+        status = plat.unpack(await tb.read("PLAT_STATUS"))
+        if status["state"] == MotionState.DONE or status["fault"]:
             break
-    assert status & 0xF == MotionState.DONE and status & (1 << 5), f"{status:#x}"
+    assert status["state"] == MotionState.DONE and status["settled"], status
+    # holding torque in DONE; the move went up (dir 1: the encoder counts up, no dir_invert)
+    assert status["enable"] and not status["moving"] and status["dir"] == 1, status
     assert abs(tb.plat_pos - start - target) <= 1
     assert abs(await tb.read("PLAT_ERROR")) <= 1
     assert await tb.read("PLAT_COUNT") == tb.plat_pos - start
@@ -295,15 +301,17 @@ async def estop_stops_platform(dut):
     steps = tb.plat_steps
     await Timer(20, unit="us")
     assert tb.plat_steps == steps, "steps after the e-stop"
-    status = await tb.read("PLAT_STATUS")
-    assert status & (1 << 6) and status & 0xF == MotionState.FAULT, f"{status:#x}"
+    plat = REGISTERS["PLAT_STATUS"]
+    status = plat.unpack(await tb.read("PLAT_STATUS"))
+    assert status["fault"] and status["state"] == MotionState.FAULT, status
+    assert status["fault_cause"] & MOT_CAUSE_ESTOP and not status["enable"], status
     assert int(dut.plat_en.value) == 0
     assert (await tb.read("FAULT_STATUS")) & FaultBit.ESTOP
     assert tb.faults[0] & FaultBit.ESTOP and any(f & FaultBit.PLAT_FAULT for f in tb.faults)
     dut.estop.value = 0
     await Timer(1, unit="us")
     await tb.command(Command.CLEAR_FAULTS)
-    assert (await tb.read("PLAT_STATUS")) & (1 << 6) == 0
+    assert not plat.unpack(await tb.read("PLAT_STATUS"))["fault"]
 
 
 @cocotb.test()

@@ -7,10 +7,10 @@ import struct
 import cocotb
 from cocotb.triggers import FallingEdge, RisingEdge, ReadOnly, with_timeout
 
-from hdl.protocol import (FrameType, ErrorCode, encode_frame, read_command, write_command,
-                          stream_command, Deframer, FLAG, ESC, MAX_BURST, stuff, crc16)
-from hdl.record import record_from_int, record_to_int, encode_record, RECORD_FIELDS
-from hdl.registers import REGISTERS, Access
+from contract.protocol import (FrameType, ErrorCode, encode_frame, read_command, write_command,
+                               stream_command, Deframer, FLAG, ESC, MAX_BURST, stuff, crc16)
+from contract.record import record_from_int, record_to_int, encode_record, RECORD_FIELDS
+from contract.registers import REGISTERS, Access
 from sim.link_model import LinkModel
 from sim.regfile_model import RegisterFileModel
 from tb_common import ClockedTB, StreamMonitor

@@ -19,8 +19,9 @@ from fractions import Fraction
 import cocotb
 from cocotb.triggers import First, RisingEdge, Timer
 
-from hdl.motion import (MotionState as S, MOT_CAUSE_TIMEOUT, MOT_CAUSE_FOLLOW, MOT_CAUSE_ESTOP,
-                        MOT_CAUSE_DRIVE, velocity_cap)
+from contract.states import (MotionState as S, MOT_CAUSE_TIMEOUT, MOT_CAUSE_FOLLOW, MOT_CAUSE_ESTOP,
+                             MOT_CAUSE_DRIVE)
+from contract.params import velocity_cap
 from sim.motion_model import MotionModel, OUTPUTS
 from tb_common import ClockedTB, PERIOD_NS, bench_config
 from control_params import (MOT_V_MAX, MOT_V_APPROACH, MOT_ACCEL, MOT_COUNTS_PER_STEP,

@@ -18,7 +18,7 @@ import math
 import cocotb
 from cocotb.triggers import First, Timer
 
-from hdl.sequencer import SeqState, SEQ_CAUSE_TIMEOUT, SEQ_CAUSE_ESTOP, SEQ_CAUSE_DRIVE
+from contract.states import SeqState, SEQ_CAUSE_TIMEOUT, SEQ_CAUSE_ESTOP, SEQ_CAUSE_DRIVE
 from sim.sequencer_model import SequencerModel, OUTPUTS
 from tb_common import ClockedTB, PERIOD_NS, bench_config
 from control_params import (TABLE_REV_TICKS, TABLE_RAMP_TICKS, TABLE_COAST_TICKS,

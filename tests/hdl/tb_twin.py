@@ -20,9 +20,9 @@ import cocotb
 from cocotb.clock import Clock
 from cocotb.triggers import Timer, FallingEdge, RisingEdge, First, ReadOnly
 
-from hdl.protocol import FrameType, Deframer, read_command, write_command, stream_command
-from hdl.record import decode_record
-from hdl.registers import REGISTERS, Command
+from contract.protocol import FrameType, Deframer, read_command, write_command, stream_command
+from contract.record import decode_record
+from contract.registers import REGISTERS, Command
 from tb_common import ClockedTB, PERIOD_NS, uart_send, uart_receive, bench_config
 import twin_params as P
 
@@ -193,7 +193,8 @@ async def twin_run(dut):
     cmds = [bits for _, bits in tb.log["commands"]]
     assert cmds == [Command.BIAS_START, Command.PLAT_GO, Command.ACC_START, Command.BIAS_STOP,
                     Command.BIAS_START], cmds
-    assert acc["ACC_STATUS"] & 2, f"accumulator not done: {acc['ACC_STATUS']:#x}"
+    assert REGISTERS["ACC_STATUS"].unpack(acc["ACC_STATUS"])["done"], \
+        f"accumulator not done: {acc['ACC_STATUS']:#x}"
     # the sequencer's motor outputs follow its start strobe by one cycle
     assert tb.log["drive"][0] == (tb.log["commands"][0][0] + 1, 1, 1), tb.log["drive"][:2]
     assert [t for t, _ in tb.log["rates"]] == [t for t, _ in P.rate_schedule()][:len(tb.log["rates"])]

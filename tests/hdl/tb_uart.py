@@ -23,7 +23,7 @@ from cocotb.clock import Clock
 from cocotb.simtime import get_sim_time
 from cocotb.triggers import RisingEdge, FallingEdge, ReadOnly, Timer
 
-from hdl.params import SYNC_STAGES
+from contract.params import SYNC_STAGES
 from tb_common import ClockedTB, StreamMonitor, bench_config, PERIOD_NS
 from uart_params import (UART_SEED, LOOPBACK_BYTES, BAUD_BYTES, BAUD_ERRORS, LINE_JITTER,
                          DEFAULT_JITTER)

@@ -8,7 +8,8 @@ import pytest
 from amaranth import Module, Signal
 from amaranth.sim import Simulator
 
-from hdl.motion import PlatformMotion, gt_const, velocity_cap
+from hdl.motion import PlatformMotion, gt_const
+from contract.params import velocity_cap
 from sim.motion_model import MotionModel, OUTPUTS, floor_sum
 from runner import Bench, cocotb_tests
 from control_params import MOT_STEP_WIDTH, MOT_ACCEL_FRAC

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from hdl.registers import REGISTERS
+from contract.registers import REGISTERS
 from sim.instrument_model import InstrumentModel
 from sim.twin import RateSchedule, replay_setup
 from runner import Bench, cocotb_tests

@@ -11,9 +11,9 @@ The rate limits of sim.trajectory hold with a wide margin (bias: 195 >= bias_hol
 count; RLG: 17 >= rlg_hold; platform: a step every >= 400 ticks).
 """
 
-from hdl.emulator import EmulatorParams, ONE, PLAT_ONE
+from contract.emulator import EmulatorParams, ONE, PLAT_ONE
 from hdl.instrument import InstrumentParams
-from hdl.params import CoreParams
+from contract.params import CoreParams
 
 #: System clock, Hz.
 CLOCK_HZ = 1_000_000

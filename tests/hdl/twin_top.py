@@ -11,7 +11,7 @@ from amaranth import Module, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.core import PIN_NAMES
+from contract.params import PIN_NAMES
 from hdl.emulator import InstrumentEmulator, POS_WIDTH
 from hdl.instrument import Instrument, INPUT_PINS, OUTPUT_PINS
 
@@ -20,7 +20,7 @@ __all__ = ["TwinTop"]
 
 class TwinTop(wiring.Component):
     """Board plus emulator. ``params``: :class:`hdl.instrument.InstrumentParams`; ``emulator``:
-    :class:`hdl.emulator.EmulatorParams`."""
+    :class:`contract.emulator.EmulatorParams`."""
 
     def __init__(self, *, params, emulator):
         self.params = params

@@ -40,7 +40,7 @@ class FrameType(enum.IntEnum):
     READ_DATA = 0x81       #: body: addr u16, count u8, count x u32
     WRITE_ACK = 0x82       #: body: addr u16, count u8
     STREAM_ACK = 0x83      #: body: u8, the stream setting now in force
-    RECORD = 0xC0          #: body: one record (hdl.record, RECORD_BYTES bytes)
+    RECORD = 0xC0          #: body: one record (contract.record, RECORD_BYTES bytes)
     FAULT = 0xC1           #: body: u32 fault summary (FAULT_STATUS register)
     ERROR = 0xFF           #: body: u8 ErrorCode, u8 type of the offending command
 

@@ -1,9 +1,11 @@
-"""Parameters of the acquisition core, kept in one place for gateware, model and benches."""
+"""Widths, pin names and elaboration parameters of the acquisition board, shared by the gateware,
+its models and the host."""
 
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass, asdict
 
 __all__ = ["CoreParams", "TIMEBASE_WIDTH", "COUNT_WIDTH", "PHASE_WIDTH", "SEQ_WIDTH",
-           "ERROR_COUNTER_WIDTH", "LOST_COUNT_WIDTH", "SYNC_STAGES"]
+           "ERROR_COUNTER_WIDTH", "LOST_COUNT_WIDTH", "LOST_TOTAL_WIDTH", "SYNC_STAGES",
+           "TURNS_WIDTH", "TIMEOUT_WIDTH", "REVERSALS_WIDTH", "PIN_NAMES", "BAUD", "velocity_cap"]
 
 #: Width of the free-running time base, in bits (ticks of the system clock).
 TIMEBASE_WIDTH = 64
@@ -17,8 +19,29 @@ SEQ_WIDTH = 32
 ERROR_COUNTER_WIDTH = 16
 #: Width of the per-record count of records lost before it, in bits (saturating).
 LOST_COUNT_WIDTH = 8
+#: Width of the total lost-record counter (LOST_TOTAL), in bits (wrapping).
+LOST_TOTAL_WIDTH = 32
 #: Flip-flops in each input synchronizer.
 SYNC_STAGES = 2
+
+#: Bias sequencer: width of ``turns`` and ``turn`` (revolutions per direction), bits.
+TURNS_WIDTH = 8
+#: Bias sequencer: width of the mark timeout, bits (ticks).
+TIMEOUT_WIDTH = 32
+#: Bias sequencer: width of the reversal counter, bits (wrapping).
+REVERSALS_WIDTH = 16
+
+#: Asynchronous acquisition inputs of the core, in the order the benches drive them.
+PIN_NAMES = ("rlg_a", "rlg_b", "bias_a", "bias_b", "bias_z", "plat_a", "plat_b", "plat_z")
+
+#: The board's UART bit rate, bit/s (8N1).
+BAUD = 3_000_000
+
+
+def velocity_cap(step_width):
+    """Largest NCO increment (steps per tick x 2**32) the platform motion controller uses: a
+    carry at most every ``2 * step_width`` ticks."""
+    return (1 << 32) // (2 * step_width)
 
 
 @dataclass(frozen=True)
