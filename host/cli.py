@@ -56,14 +56,22 @@ _log = logging.getLogger("host.cli")
 # --- argument types (each raises ArgumentTypeError with a message for the user) -------------
 
 def _angle(text):
+    """An angle within ±360° (beyond is a typo; and an angle of 1e38° puts both positions of a
+    find at the same float, a bug's traceback)."""
     try:
-        return parse_angle(text)
+        rad = parse_angle(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+    if not math.isfinite(rad) or abs(deg(rad)) > 360 + 1e-9:
+        raise argparse.ArgumentTypeError("give an angle within ±360°")
+    return rad
 
 
 def _latitude(text):
-    rad = _angle(text)
+    try:                        # its own message beyond ±85°, not _angle's ±360°
+        rad = parse_angle(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     if not math.isfinite(rad) or abs(deg(rad)) > MAX_LATITUDE_DEG:
         raise argparse.ArgumentTypeError(
             f"latitude {text} is beyond ±{MAX_LATITUDE_DEG:g}°: the horizontal Earth rate "
@@ -99,10 +107,10 @@ def _device(text):
     if scheme in ("socket", "rfc2217"):
         try:
             u = urlsplit(text)
-            port = u.port
-        except ValueError:
-            port = -1
-        if not u.hostname or port is None or not 1 <= port <= 65535:
+            host, port = u.hostname, u.port
+        except ValueError:                  # e.g. socket://[::1 (an unclosed bracket)
+            host, port = None, -1
+        if not (host or "").strip() or port is None or not 1 <= port <= 65535:
             raise argparse.ArgumentTypeError(
                 f"{text}: a {scheme} URL needs a host and a port in 1..65535, e.g. "
                 f"{scheme}://127.0.0.1:{DEFAULT_SIM_PORT}")
@@ -110,19 +118,25 @@ def _device(text):
 
 
 def _seconds(text):
+    """A time > 0 s and at most 1e9 s (32 years; longer ones overflow the plan's arithmetic)."""
     value = _float(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be a time > 0 s, not {text}")
+    if value > 1e9:
+        raise argparse.ArgumentTypeError("must be at most 1e9 s (32 years)")
     return value
 
 
 def _count(text):
+    """A whole number 1..1e9 (more overflows the plan's float arithmetic: a traceback)."""
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
+    if value > 10 ** 9:
+        raise argparse.ArgumentTypeError("must be at most 1000000000")
     return value
 
 
@@ -144,16 +158,26 @@ def _sigma_arcsec(text):
 
 
 def _arw(text):
+    """An angle random walk in (0, 100] °/√h: a gyro noisier than that finds no north (and
+    1e300 overflows the noise model: a traceback)."""
     value = _float(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be > 0 °/√h, not {text}")
+    if value > 100:
+        raise argparse.ArgumentTypeError("must be at most 100 °/√h (a gyro that finds north has "
+                                         "far less; an RLG 1e-4..1e-2)")
     return value * math.pi / 180 / 60          # rad/sqrt(s)
 
 
 def _step_arcmin(text):
+    """A sweep step, arc-minutes, not 0 and within ±21600′ (one turn; 1e300 puts both positions
+    of a find at the same float: a traceback)."""
     value = _float(text)
     if value == 0:
         raise argparse.ArgumentTypeError("the sweep step must not be 0")
+    if abs(value) > 21600:
+        raise argparse.ArgumentTypeError(f"the sweep step must be within ±21600′ (one turn), "
+                                         f"not {value:g}")
     return from_arcmin(value)
 
 
@@ -453,41 +477,83 @@ def _duration(seconds):
 
 
 def _validate(args):
-    """Checks across arguments; calls the subcommand parser's error() (exit 2) on the first."""
+    """Checks across arguments, before any twin is built or board opened (every preset value
+    included); calls the subcommand parser's error() (exit 2) on the first."""
     error = args._parser.error
+    cmd = args.command
     if getattr(args, "sim", False) and getattr(args, "device", None):
         error("--sim and --device exclude each other: the simulated board or a real one")
     if getattr(args, "seed", None) is not None and getattr(args, "device", None):
         error("--seed seeds the simulated board; it means nothing with --device")
-    if args.command == "replay" and args.east is not None:
+    env = os.environ.get("NF_DEVICE")
+    uses_env = (hasattr(args, "device") and args.device is None and not args.sim
+                and not (cmd == "allan" and args.file is not None))
+    if env and uses_env:                # the default --device, checked as --device is
+        try:
+            _device(env)
+        except argparse.ArgumentTypeError as exc:
+            error(f"$NF_DEVICE: {exc} (or unset NF_DEVICE)")
+    if cmd == "replay" and args.east is not None:
         error("--east steers the coarse find on a board; a replay has no platform to move")
     n, m = getattr(args, "samples", None), getattr(args, "moving_points", None)
     if n is not None and getattr(args, "dwell", None) is not None:
         error("give the dwell as -N samples or as --dwell seconds, not both")
     if n is not None and m is not None and m > n:
         error(f"-M {m} is more than -N {n}: the moving average needs 1 <= M <= N")
-    if args.command == "allan":
+    turns = getattr(args, "turns", None)
+    if turns is not None:               # else the board refuses the register write: exit 1
+        from contract.registers import REGISTERS
+        most = (1 << REGISTERS["BIAS_TURNS"].width) - 1
+        if turns > most:
+            error(f"--turns {turns}: the bias table turns at most {most} revolutions each way "
+                  f"(BIAS_TURNS is {REGISTERS['BIAS_TURNS'].width} bits)")
+    if cmd == "allan":
         if args.file is not None and (args.device or args.sim):
             error("give a FILE to analyse or a board to record from (--device/--sim), not both")
         if args.file is not None and (args.duration is not None or args.out or args.angle is not None):
             error("--duration, --angle and --out are for recording; FILE is already recorded")
         if args.file is None and args.duration is None:
             error("recording from the board needs --duration SECONDS (or give a FILE)")
-    if args.command in ("find", "campaign", "sweep"):
-        text, seconds = _plan(args)
-        if seconds > LONGEST_UNASKED and not args.yes:
-            error(f"{text}: longer than {LONGEST_UNASKED / 3600:g} h; give --yes to run it")
+    finds = cmd in ("find", "campaign", "sweep")
     settings, preset = getattr(args, "settings", None), getattr(args, "preset", None)
-    if settings or preset is not None:
+    the_preset = None
+    if settings or preset is not None or finds:
         from sim.preset import load_preset, PresetError     # every value checked before a
         try:                                               # twin is built or a board opened
-            load_preset(preset or "paper", dict(settings or ()))
+            the_preset = load_preset(preset or "paper", dict(settings or ()))
         except PresetError as exc:
             error(f"{exc} (see docs/presets.md)")
+        except (ValueError, ArithmeticError, TypeError) as exc:     # a value the loader let by
+            error(f"the preset cannot be loaded with these values: {exc} (check --preset and "
+                  "--set; docs/presets.md)")
+    if finds and args.sim and args.latitude is None \
+            and abs(deg(the_preset.site.latitude)) > MAX_LATITUDE_DEG:
+        error(f"the preset's site.latitude {deg(the_preset.site.latitude):g}° is beyond "
+              f"±{MAX_LATITUDE_DEG:g}°: too near a pole to find north; give --set "
+              "site.latitude=DEG within it")
+    if finds and args.estimator == "optimal" and (n is not None or args.dwell is not None):
+        from .dwell import MIN_SAMPLES          # its dwells are not rounded up to whole cycles
+        rev_s = 2 * math.pi / the_preset.table.rate
+        if n is not None and n < MIN_SAMPLES:
+            error(f"-N {n} is too few: a position's rate needs at least {MIN_SAMPLES} "
+                  f"revolutions; give -N {MIN_SAMPLES} or more")
+        if args.dwell is not None and args.dwell < (MIN_SAMPLES - 0.5) * rev_s:
+            error(f"--dwell {args.dwell:g} s is {args.dwell / rev_s:.1f} revolutions of the bias "
+                  f"table ({rev_s:.3g} s each): a position's rate needs at least {MIN_SAMPLES}; "
+                  f"give --dwell {MIN_SAMPLES * rev_s:.3g} or more")
+    if finds:
+        try:
+            text, seconds = _plan(args)
+        except (ArithmeticError, ValueError) as exc:        # e.g. an absurd table.rate
+            error(f"cannot plan this {cmd} ({exc}): check -N, --dwell and the preset's table.rate")
+        if seconds > LONGEST_UNASKED and not args.yes:
+            error(f"{text}: longer than {LONGEST_UNASKED / 3600:g} h; give --yes to run it")
     for name in ("out", "plot"):
         path = getattr(args, name, None)
         if path is None:
             continue
+        if not path.strip():
+            error(f"--{name} {path!r}: give a file name")
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder):
             error(f"--{name} {path}: the folder {folder} does not exist")
@@ -495,8 +561,12 @@ def _validate(args):
             error(f"--out {path} exists; a data file is never overwritten")
     for name in ("file", "bitstream"):
         path = getattr(args, name, None)
-        if path is not None and not os.path.isfile(path):
-            error(f"{path}: is a folder, not a file" if os.path.isdir(path) else f"{path}: no such file")
+        if path is None or os.path.isfile(path):
+            continue
+        if os.path.isdir(path):
+            error(f"{path}: is a folder, not a file")
+        error(f"{path}: not a regular file (a device or a pipe); give a file"
+              if os.path.exists(path) else f"{path}: no such file")
 
 
 # --- dispatch ------------------------------------------------------------------------------
