@@ -27,6 +27,7 @@ from pathlib import Path
 
 from amaranth.build import Resource, Pins, Attrs
 
+from contract.builds import build_dir, bitstream_path
 from contract.params import PIN_NAMES
 from .top import AcquisitionTop, VARIANTS, INPUT_NAMES, OUTPUT_NAMES, system_clock
 
@@ -541,8 +542,7 @@ def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
     report. A timing failure is not an exception: ``report["timing_met"]`` is False.
     """
     board = BOARDS[board_name]
-    default_dir = Path("build") / (board_name if variant == "bringup" else f"{board_name}-{variant}")
-    out_dir = Path(out_dir if out_dir is not None else default_dir)
+    out_dir = Path(out_dir if out_dir is not None else build_dir(board_name, variant))
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in (out_dir / NEXTPNR_REPORT, out_dir / "report.json", out_dir / "top.bit",
                   out_dir / "top.bin"):
@@ -595,7 +595,7 @@ def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
     else:
         util["ffs_source"] = "nextpnr utilization"
 
-    bitstream = out_dir / ("top.bit" if family == "ecp5" else "top.bin")
+    bitstream = bitstream_path(board_name, variant, out_dir)
     timing_met = bool(fmax["achieved"] >= fmax["constraint"]) and error is None
     report = {
         "board": board_name,

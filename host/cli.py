@@ -500,6 +500,9 @@ def _validate(args):
         error("give the dwell as -N samples or as --dwell seconds, not both")
     if n is not None and m is not None and m > n:
         error(f"-M {m} is more than -N {n}: the moving average needs 1 <= M <= N")
+    if m is not None and cmd in ("find", "campaign", "sweep") and args.estimator != "moving":
+        error(f"-M is the moving average's; the {args.estimator} estimator has no start points: "
+              "give --estimator moving with -M")
     turns = getattr(args, "turns", None)
     if turns is not None:               # else the board refuses the register write: exit 1
         from contract.registers import REGISTERS

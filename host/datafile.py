@@ -387,8 +387,9 @@ def _parse(data, source):
         records = decode_with_layout(b"".join(chunks) + extra, layout)
         partial = DataFile(header, records, events)
         return _data_error(f"{source}: {what}; {len(records)} records recoverable", partial=partial,
-                           hint="the records before the damage can still be used: nf-host replay "
-                                "--recover FILE")
+                           hint="the records before the damage can still be used: add --recover "
+                                "(nf-host replay --recover FILE, or nf-host allan --recover FILE "
+                                "for a recording)")
 
     size = len(data)
     while pos < size:

@@ -158,6 +158,10 @@ def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=
         p1 = nearer_of_east_west(az0, session.platform_angle())
     whole = whole_cycles_for(estimator)
     total = _cycles(n, inst) * cycle_length(inst.turns) if whole else n
+    if estimator == "moving" and moving_points is not None and moving_points > total:
+        raise UsageError(f"-M {moving_points} is more than the {total} samples of a dwell: the "
+                         f"moving average needs 1 <= M <= N",
+                         hint=f"give -M {total // 3} (about a third of N) or a longer dwell")
     extra = [] if coarse is None else list(zip(coarse.angles, coarse.samples))
     live = _LiveSigma(session, estimator=estimator, m=moving_points, target=target_sigma,
                       progress=progress, total=total, az0=az0, p1=p1,
@@ -318,7 +322,7 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
     inst = session.inst
     t0 = b.board_time()
     b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0,
-                acc_k=inst.rlg_cpr, bias_mark_timeout=10.0)
+                acc_k=inst.rlg_cpr, bias_mark_timeout=max(10.0, 4 * inst.revolution_time))
     b.set_platform_profile(inst.profile())
     b.stream(True)
     session.event("bias_turns", turns=inst.turns)
@@ -623,6 +627,9 @@ def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=
         raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
     if moving_points is None:
         moving_points = live_options.get("moving_points")
+    elif estimator != "moving":
+        raise UsageError(f"-M is the moving average's; the {estimator} estimator has no start "
+                         "points", hint="give --estimator moving with -M")
     if arw is None:
         arw = live_options.get("arw")
     inst = Instrument.from_preset(preset, arw=arw)
@@ -854,9 +861,17 @@ def _loader():
 
 
 def load(*, bitstream, board, variant="instrument", flash=False, plot=None, progress=None):
-    """Program ``bitstream`` with openFPGALoader, then check the board's BUILD_HASH."""
+    """Program ``bitstream`` (default: the build's, :func:`contract.builds.bitstream_path`) with
+    openFPGALoader, then check the board's BUILD_HASH."""
     import json
     import subprocess
+    from contract.builds import bitstream_path
+    if bitstream is None:
+        bitstream = bitstream_path(board, variant)
+        if not os.path.isfile(bitstream):
+            raise UsageError(f"no bitstream at {bitstream}",
+                             hint=f"build it (make bitstream BOARD={board} VARIANT={variant}) "
+                                  "or give the BITSTREAM file")
     exe = _loader()
     cable = {"ulx3s-25f": ["-b", "ulx3s"], "icehx8k-evn": ["-b", "ice40_generic"]}[board]
     cmd = [exe, *cable, *(["-f"] if flash else []), os.fspath(bitstream)]

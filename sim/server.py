@@ -252,6 +252,12 @@ def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready
     elif board_options:
         raise TypeError(f"unexpected options with a device_factory: {sorted(board_options)}")
     server = BoardServer(device_factory, host, port)
+    try:                        # the first client's board, built before anyone is told to come
+        server.device = device_factory()
+    except (ValueError, OverflowError) as exc:          # a preset the twin cannot be built from
+        server.sock.close()
+        raise UsageError(f"the twin cannot be built from this preset: {exc}",
+                         hint="check the --preset and --set values (docs/presets.md)") from None
     for callback in (on_ready, ready):
         if callback is not None:
             callback(server.url)

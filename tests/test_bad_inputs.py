@@ -20,18 +20,6 @@ ERROR_LINE = re.compile(r"^nf-host(?: [\w-]+)?: error: ")
 
 #: Rows marked † in the table: what happens today, and where the fix belongs (not host/cli.py).
 XFAIL = {
-    "nf-host find --sim --east 10 -M 1000 --estimator moving":
-        "exit 10, FindFailed 'M = 1000 is not in 1..54' with the hint 'keep the base still': the "
-        "ValueError of host/estimators.py (moving average) should be a UsageError naming -M",
-    "nf-host allan {tmp}/truncated.nfr":
-        "exit 9 as documented, but the hint says 'nf-host replay --recover FILE' (host/datafile.py), "
-        "which fails on a recording (exit 10): for allan it should say nf-host allan --recover",
-    "nf-host load":
-        "exit 1, TypeError os.fspath(None): host/procedures.py load() does not resolve the default "
-        "build/BOARD-VARIANT/top.bit (or top.bin) the help promises, nor refuses a missing one",
-    "nf-host sim-board --port 0 --set table.encoder_lines=1000":
-        "exit 1, ValueError 'must be a power of two' from the twin, after 'serving ...' was "
-        "printed: sim/server.py serve() should build the board first and raise UsageError",
 }
 
 

@@ -104,6 +104,7 @@ def test_python_m_host():
     (["campaign", "--sim", "--dwell", "nan"], "not a finite number"),
     (["find", "--sim", "--estimator", "median"], "invalid choice: 'median'"),
     (["find", "--sim", "-N", "10", "-M", "11"], "-M 11 is more than -N 10"),
+    (["find", "--sim", "-M", "5"], "-M is the moving average's; the optimal estimator"),
     (["sweep", "--sim", "-N", "0"], "at least 1"),
     (["find", "--sim", "--device", "socket://localhost:9400"], "--sim and --device exclude each other"),
     (["find", "--device", "socket://localhost:9400", "--seed", "3"], "--seed seeds the simulated board"),
@@ -165,7 +166,7 @@ def test_find_gets_si_keywords(procs, tmp_path):
     argv = ["find", "--sim", "--latitude", "28.2", "--seed", "5", "--preset", "paper",
             "--set", "rlg.arw=2e-4", "--set", "table.turns=8", "--set", "site.zero_azimuth=12.5",
             "--set", "board.seed=3", "-N", "48", "-M", "15", "--target-sigma", "10",
-            "--east", "90°30′", "--estimator", "optimal", "--arw", "1.5e-4", "--turns", "2",
+            "--east", "90°30′", "--estimator", "moving", "--arw", "1.5e-4", "--turns", "2",
             "--out", str(out), "--plot", str(plot)]
     assert main(argv) == 0
     (kw,) = procs.find.calls
@@ -175,7 +176,7 @@ def test_find_gets_si_keywords(procs, tmp_path):
         "device": None, "sim": True, "preset": "paper", "seed": 5,
         "settings": {"rlg.arw": 2e-4, "table.turns": 8, "site.zero_azimuth": 12.5, "board.seed": 3},
         "latitude": pytest.approx(math.radians(28.2), abs=1e-15),
-        "estimator": "optimal", "samples": 48, "moving_points": 15, "dwell": None,
+        "estimator": "moving", "samples": 48, "moving_points": 15, "dwell": None,
         "target_sigma": pytest.approx(10 * ARCSEC, rel=1e-12),
         "east_angle": pytest.approx(math.radians(90.5), abs=1e-15),
         "arw": pytest.approx(1.5e-4 * math.pi / 180 / 60, rel=1e-12), "turns": 2,
