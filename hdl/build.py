@@ -69,15 +69,16 @@ NEXTPNR_OPTS = ["--timing-allow-fail", "--seed", "1", "--report", NEXTPNR_REPORT
 #: fixed, so a build is still a function of its plan; the report says which seed won and what
 #: each one tried reached.
 SEEDS = {"ecp5": (1, 2, 3, 4, 5, 6, 7, 8), "ice40": (1, 2, 3, 4)}
-#: Wall-clock limit of one nextpnr run, s (a whole instrument placement takes 2-5 min
-#: on a 2-core machine); see :func:`_run_toolchain`.
-PNR_TIMEOUT_S = 600
+#: Wall-clock limit of one nextpnr run, s (a whole instrument placement takes 2-5 min on a
+#: 2-core machine, and a congested iCE40 route up to about 10); see :func:`_run_toolchain`.
+PNR_TIMEOUT_S = 720
 #: The fmax the seed sweep aims for, as a multiple of the system clock, by variant and family: a
-#: 20 % margin (the bring-up core's test asks for 120 MHz on the ECP5, and so does issue 3 of the
-#: whole instrument), but for the whole instrument on the iCE40, which is to meet its clock (it
-#: fills 90 % of the device; a margin there would cost every seed's run in every build). A build
-#: that reaches it on no seed keeps its best seed.
-FMAX_GOAL = {"bringup": {"ecp5": 1.2, "ice40": 1.2}, "instrument": {"ecp5": 1.2, "ice40": 1.0}}
+#: 20 % margin for the bring-up core (its test asks for 120 MHz on the ECP5); 10 % for the whole
+#: instrument on the ECP5 (110 MHz at its 100 MHz clock, the target of issue 16; its default seed
+#: places at about 120 MHz, and every further seed costs a 2-3 min run in every build); and for
+#: the whole instrument on the iCE40 its clock (it fills 90 % of the device). A build that
+#: reaches it on no seed keeps its best seed.
+FMAX_GOAL = {"bringup": {"ecp5": 1.2, "ice40": 1.2}, "instrument": {"ecp5": 1.1, "ice40": 1.0}}
 #: Yosys commands run right after reading the design. Every memory named ``storage`` is the
 #: storage of an Amaranth FIFO (``SyncFIFOBuffered``): its read port is enabled only for an entry
 #: that holds data and its write port only writes a free entry, so it never reads, enabled, the
