@@ -19,7 +19,8 @@ import numpy as np
 
 from .errors import NfError, DataFileError
 from .output import azimuth_text, sigma_text
-from .units import (ARCSEC, ARCMIN, DEG_PER_H, OMEGA_E, deg, deg_per_h, from_deg_per_h,
+from .solvers import horizontal_earth_rate
+from .units import (ARCSEC, ARCMIN, DEG_PER_H, deg, deg_per_h, from_deg_per_h,
                     wrap_pi)
 
 __all__ = ["plot_live_sigma", "plot_campaign", "plot_sweep", "plot_allan", "plot_record",
@@ -194,14 +195,13 @@ def _rate_panel(ax, result):
         for (label, p, r, s), xi, yi in zip(pts, x, y):
             ax.annotate(f"{label} at {azimuth_text(p, decimals=0)}\n{_rate_text(r, s)}",
                         (xi, yi), xytext=(6, 4), textcoords="offset points", fontsize=7)
-    try:        # Ωₕ as host.solvers has it (not imported: it pulls in the gateware models)
-        omega_h = OMEGA_E * math.cos(result["latitude"])
+    model = [result.get(k) for k in ("latitude", "gyro_bias", "azimuth")]
+    if all(isinstance(v, (int, float)) and math.isfinite(v) for v in model):
+        latitude, bias, azimuth = model           # the result's model through the points
         p = np.linspace(0.0, 2 * math.pi, 181)
-        w = result["gyro_bias"] + omega_h * np.cos(result["azimuth"] + p)
+        w = bias + horizontal_earth_rate(latitude) * np.cos(azimuth + p)
         ax.plot(np.degrees(p), w / DEG_PER_H, "k-", lw=0.8, alpha=0.5,
                 label="B + Ωₕ·cos(azimuth + p) of the result")
-    except (KeyError, TypeError, ValueError):
-        pass                                        # no model: the points alone
     if not fine and not coarse:
         _no_data(ax, "rates")
     if note:
