@@ -13,14 +13,16 @@ from sim.preset import load_preset
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _rows():
+def _rows(column=2):
+    """``(section, key, text)`` of each table row: ``text`` the row's ``column`` (0 the key; 2
+    the paper's value, 3 the range)."""
     section = None
     for line in (ROOT / "docs" / "presets.md").read_text().splitlines():
         m = re.match(r"## `\[(\w+)\]`", line)
         if m:
             section = m.group(1)
             continue
-        m = re.match(r"\| `(\w+)` \| [^|]* \| ([^|]*) \|", line)
+        m = re.match(r"\| `(\w+)` \|" + r" [^|]* \|" * (column - 1) + r" ([^|]*) \|", line)
         if m and section:
             yield section, m.group(1), m.group(2).strip().strip("`")
 
@@ -62,14 +64,9 @@ def test_presets_doc_gives_the_ranges_the_loader_checks():
     from sim.preset import LIMITS
     text = lambda x: str(x) if isinstance(x, int) and abs(x) < 1e12 else f"{x:g}"  # noqa: E731
     seen = set()
-    for line in (ROOT / "docs" / "presets.md").read_text().splitlines():
-        m = re.match(r"## `\[(\w+)\]`", line)
-        if m:
-            section = m.group(1)
-            continue
-        m = re.match(r"\| `(\w+)` \| [^|]* \| [^|]* \| ([^|]*) \|", line)
-        if m and f"{section}.{m.group(1)}" in LIMITS:
-            lo, hi = LIMITS[f"{section}.{m.group(1)}"]
-            assert m.group(2).strip() == f"{text(lo)} … {text(hi)}", line
-            seen.add(f"{section}.{m.group(1)}")
+    for section, key, shown in _rows(column=3):
+        if f"{section}.{key}" in LIMITS:
+            lo, hi = LIMITS[f"{section}.{key}"]
+            assert shown == f"{text(lo)} … {text(hi)}", (section, key, shown)
+            seen.add(f"{section}.{key}")
     assert seen == set(LIMITS)
