@@ -24,6 +24,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from host.coarse import FINE_TURNS
 from host.estimators import ESTIMATORS
 from host.procedures import find, replay
 from host.units import ARCSEC, DEG
@@ -184,7 +185,7 @@ def markdown(a, *, figure="heading.png"):
              "true east, **target** whole finds with `--target-sigma 16`, **long** whole finds of about 400 s (`--dwell 184`). The default estimator "
              "(`optimal`) runs the find; the others are its data file replayed "
              "(`host.procedures.replay`) on the same dwells, at the find's bias cycles (1 turn "
-             "each way for the coarse dwells, 4 for the fine ones; the paper's method at its own "
+             f"each way for the coarse dwells, {FINE_TURNS} for the fine ones; the paper's method at its own "
              "8-turn cycle is section 1). Times are board time from "
              "the first command to the azimuth. The limit is the ARW alone at the fine dwells' "
              "sampling time (eq. 8 without quantization).", ""]

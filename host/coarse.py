@@ -16,7 +16,7 @@ The fine dwells run at :data:`FINE_TURNS` revolutions each way. Each reversal co
 sample, about 70 ms that carries nothing of the rate (its lock-in step is in the noise model,
 :mod:`host.noise`), and it breaks the chain of interpolated mark angles: each half cycle then
 has two interpolated end points of its own. At one turn that costs 9 % of the 1σ against the
-ARW limit, at four 2.4 % (``docs/twin.md`` §4a). The optimal estimator fits the direction term K,
+ARW limit, at four 2.3 %, at eight (the paper's cycle) 1.1 % (``docs/twin.md`` §4a). The optimal estimator fits the direction term K,
 so its dwells end at any full revolution (the grain of the budget and of ``--target-sigma``
 is a 2-s revolution, not a bias cycle); the paper's estimators need whole bias cycles and run
 at the preset's.
@@ -39,7 +39,7 @@ __all__ = ["COARSE_TURNS", "FINE_TURNS", "FIND_TIME", "COARSE_ANGLES", "COARSE_C
 #: estimator: the shortest dwell that holds both directions.
 COARSE_TURNS = 1
 #: Bias-table revolutions each way during the fine dwells with the optimal estimator (``--turns``).
-FINE_TURNS = 4
+FINE_TURNS = 8
 #: Default duration of a whole find, s, coarse included (the paper's 200-s find), used when
 #: neither ``-N`` nor ``--dwell`` is given: the fine dwells take what the coarse find left.
 FIND_TIME = 200.0

@@ -13,7 +13,7 @@ from .errors import FindFailed
 from .noise import residual_stats, pooled_noise
 from .samples import samples_from_records, select_dwell, cycle_length, calibrate_k, Reason
 
-__all__ = ["MIN_SAMPLES", "Dwell", "estimate_dwells", "whole_cycles_for"]
+__all__ = ["MIN_SAMPLES", "Dwell", "estimate_dwells", "whole_cycles_for", "dwell_start"]
 
 #: Fewest good samples a position's rate is computed from.
 MIN_SAMPLES = 4
@@ -98,17 +98,22 @@ def _still_start(samples):
     return int(bad[-1]) + 1 if len(bad) else 0
 
 
-def _dwell_start(samples, turns):
+def dwell_start(samples, turns):
     """Where a dwell may begin: the first still sample (:func:`_still_start`), or later, just
     after the last half cycle that does not hold ``turns`` revolutions (the bias sequencer's
-    BIAS_TURNS was changed while it ran: the half cycle in progress keeps the old count)."""
+    BIAS_TURNS was changed while it ran: the half cycle in progress keeps the old count). A half
+    cycle with lost records in it (a sequence gap, a full FIFO) is short for that reason, not
+    for the count: it does not move the start (else a lossy link would hold every dwell back)."""
     a = _still_start(samples)
     s = samples.s
     zero = np.nonzero(s == 0)[0]
     if len(zero) < 2:
         return a
     runs = np.diff(zero) - 1                     # revolutions between successive reversals
-    odd = np.nonzero((runs != turns) & (zero[1:] >= a))[0]
+    lost = (samples.reasons & np.uint16(Reason.SEQ_GAP | Reason.LOST)) != 0
+    lost_before = np.concatenate(([0], np.cumsum(lost)))
+    lossy = lost_before[zero[1:] + 1] - lost_before[zero[:-1]] > 0
+    odd = np.nonzero((runs != turns) & ~lossy & (zero[1:] >= a))[0]
     return max(a, int(zero[odd[-1] + 1])) if len(odd) else a
 
 
@@ -150,12 +155,12 @@ def _apply(samples, inst, *, estimator, m, clock_hz, k, pool=()):
 
 def _select(dwell, inst, *, label):
     """The samples of one :class:`Dwell`: its ``length`` samples (or whole bias cycles) from
-    where it may begin (:func:`_dwell_start`)."""
+    where it may begin (:func:`dwell_start`)."""
     samples = None
     inst = dataclasses.replace(inst, turns=dwell.turns)
     try:
         samples = _samples(dwell.records, inst)
-        return select_dwell(samples, turns=dwell.turns, start=_dwell_start(samples, dwell.turns),
+        return select_dwell(samples, turns=dwell.turns, start=dwell_start(samples, dwell.turns),
                             length=dwell.length)
     except ValueError as exc:
         raise _too_few(label, samples, exc) from exc
@@ -221,6 +226,11 @@ def _ends_here(s, n, *, period, whole_cycles):
     return head[-1] != 0 and bool(np.any(head > 0)) and bool(np.any(head < 0))
 
 
+#: A dwell that has received this many times its planned records (and two bias cycles) without
+#: a still stretch that ends it fails instead of waiting for ever.
+_MAX_DWELL_FACTOR = 3
+
+
 def _chain(first, rest):
     if first is not None:
         yield first
@@ -254,7 +264,7 @@ def _dwell(session, n_samples, label, *, live=None, whole_cycles=True, lead=Fals
         have += len(recs)
         allr = buf[:have]
         smp = _samples(allr, session.inst)
-        a = _dwell_start(smp, turns)
+        a = dwell_start(smp, turns)
         s = smp.s[a:]
         still = len(s)
         for n in range(seen + 1, still + 1):          # every sample of this batch, in order
@@ -269,6 +279,12 @@ def _dwell(session, n_samples, label, *, live=None, whole_cycles=True, lead=Fals
         if live is not None and still > seen:
             live(smp[a:], still, False)
         seen = still
+        if have > _MAX_DWELL_FACTOR * (revs + 2 * period):
+            lost = int(np.count_nonzero(smp.reasons & np.uint16(Reason.SEQ_GAP | Reason.LOST)))
+            raise FindFailed(f"{label}: no still stretch of {revs} revolutions in {have} records "
+                             f"({lost} samples with lost records, the still part "
+                             f"{still} samples long): the platform did not settle or the link "
+                             "loses too much")
     d = Dwell(records=allr.copy(), length=used, turns=turns)
     session.event("dwell_end", label=label, records=have, samples=used, cycles=d.cycles,
                   turns=turns)

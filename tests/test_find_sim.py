@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from host.cli import main
+from host.coarse import FINE_TURNS
 from host.datafile import read_datafile
 
 ARCSEC = math.pi / 180 / 3600
@@ -44,7 +45,7 @@ def test_find_sim_json_against_truth_and_replay(tmp_path, capsys):
         {k: v for k, v in doc.items() if k not in ("command", "link")}
     config = data.header["config"]
     assert config["command_line"][:2] == ["nf-host", "find"]
-    assert config["options"]["estimator"] == "optimal" and config["resolved"]["fine_turns"] == 4
+    assert config["options"]["estimator"] == "optimal" and config["resolved"]["fine_turns"] == FINE_TURNS
 
 
 def test_find_over_loopback_tcp(capsys):

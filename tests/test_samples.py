@@ -259,3 +259,22 @@ def test_dwell_records_and_platform_angle():
     rec["plat_pos"] = np.where(np.arange(len(rec)) % 2, -2, 0)    # across the zero: near 2*pi
     ang = platform_angle(samples_from_records(rec, bias_cpr=CPR), plat_cpr=cpr)
     assert ang == pytest.approx(2 * np.pi - np.pi * 2 / cpr * 18 / 19 + half, abs=1e-9)
+
+
+def test_dwell_start_after_a_turns_change_but_not_after_lost_records():
+    """host.dwell.dwell_start: a half cycle short of BIAS_TURNS (the count changed while it
+    ran) moves a dwell's start past it; one short because records were lost in it does not
+    (else every dwell on a lossy link waits for a half cycle without a loss)."""
+    from host.dwell import dwell_start
+    rec, _ = synth_records(turns=8, cycles=3)
+    sm = samples_from_records(rec, bias_cpr=CPR)
+    assert dwell_start(sm, 8) == 0
+    short = np.delete(rec, [20, 21])        # two revolutions of the second cycle never ran...
+    short["seq"] = np.arange(len(short))    # ...and no record is missing
+    sm = samples_from_records(short, bias_cpr=CPR)
+    z = np.nonzero(sm.s == 0)[0]
+    assert dwell_start(sm, 8) == z[np.nonzero(z > 18)[0][0]]   # at the reversal ending it
+    lossy = np.delete(rec, [4, 22, 31, 40])  # a lost record in four half cycles
+    sm = samples_from_records(lossy, bias_cpr=CPR)
+    assert np.count_nonzero(sm.reasons & Reason.SEQ_GAP) == 4
+    assert dwell_start(sm, 8) == 0
