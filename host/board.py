@@ -8,22 +8,27 @@ word by word, least significant first. Times given to this API are seconds and c
 so they mean the same on hardware and on a simulated board that runs faster than real time.
 A board that restarts under the host (its TIMEBASE going back, or its record sequence starting
 again) raises :class:`host.errors.LinkLost` saying so: its configuration and state are gone.
+
+The value types, register word coding and status decoding are :mod:`host.board_values`
+(:class:`BoardInfo`, :class:`PlatformProfile`, :class:`AccResult` and :func:`fault_error` are
+importable from here too).
 """
 
 import logging
-from dataclasses import dataclass
 
 import numpy as np
 
 from contract.accumulator import FRAC_BITS, ACC_FLAG_NAMES
-from contract.states import MotionState, SeqState
+from contract.states import MotionState
 from contract.protocol import PROTOCOL_VERSION, MAX_BURST
 from contract.record import RECORD_DTYPE
 from contract.registers import (REGISTERS, Access, Command, FaultBit, BoardFlag, MAGIC,
                                 GATEWARE_VERSION)
 
+from .board_values import (BoardInfo, PlatformProfile, AccResult, fault_error, board_reset,
+                           reg_value, reg_words, STATUS_READS, status_summary)
 from .errors import (NfError, NoBoard, PermissionDenied, ProtocolMismatch, GatewareMismatch,
-                     LinkLost, LinkTimeout, DeviceFault, BiasFault, PlatformFault, EStop, RecordLoss)
+                     LinkTimeout, PlatformFault, RecordLoss)
 from .link import Link
 from .transport import DeviceTransport, open_transport, ftdi_candidates
 
@@ -33,80 +38,6 @@ __all__ = ["Board", "BoardInfo", "PlatformProfile", "AccResult", "open_board", "
 
 _TIMEBASE_MOD = 1 << REGISTERS["TIMEBASE"].width
 _R = REGISTERS
-
-
-@dataclass(frozen=True)
-class BoardInfo:
-    """What :meth:`Board.identify` read."""
-    url: str
-    magic: int
-    protocol_version: int
-    gateware_version: tuple      # (major, minor)
-    build_hash: int
-    clock_hz: int
-    simulated: bool
-    rtl: bool
-
-
-@dataclass(frozen=True)
-class PlatformProfile:
-    """Platform move profile in SI-like units (converted with the board clock)."""
-    v_max: float                 #: cruise step rate, steps/s
-    v_approach: float            #: final-approach step rate, steps/s
-    accel: float                 #: step-rate change, steps/s^2
-    steps_per_count: float       #: motor steps per platform-encoder count
-    tolerance: int = 2           #: settled within this many counts
-    settle: float = 0.1          #: time within tolerance before settled, s
-    timeout: float = 30.0        #: fault if not settled after this, s (0: never)
-    follow_steps: int = 0        #: fault after this many steps without an encoder change (0: never)
-    dir_invert: bool = False     #: the encoder counts up when dir is low
-
-
-@dataclass(frozen=True)
-class AccResult:
-    """The accumulator's registers: sums in counts * 2**16 (``*_a``) and ticks (``*_d``)."""
-    busy: bool
-    done: bool
-    count: int
-    flags: dict
-    first_seq: int
-    sum_a: int
-    sum_d: int
-    start_a: int
-    end_a: int
-    start_d: int
-    end_d: int
-
-    @property
-    def ordinary_rate(self):
-        """Eq. 9: mean input rate, RLG counts per tick."""
-        return self.sum_a / (1 << FRAC_BITS) / self.sum_d
-
-    @property
-    def moving_rate(self):
-        """Eq. 11: moving-average input rate, RLG counts per tick."""
-        return (self.end_a - self.start_a) / (1 << FRAC_BITS) / (self.end_d - self.start_d)
-
-
-def fault_error(status, detail=""):
-    """The exception for a FAULT_STATUS value (most severe cause first)."""
-    names = [bit.name for bit in FaultBit if status & bit]
-    text = f"board fault: {', '.join(names) or 'none'}" + (f" ({detail})" if detail else "")
-    if status & FaultBit.ESTOP:
-        cls = EStop
-    elif status & (FaultBit.PLAT_FAULT | FaultBit.PLAT_DRIVE):
-        cls = PlatformFault
-    elif status & (FaultBit.BIAS_FAULT | FaultBit.BIAS_DRIVE):
-        cls = BiasFault
-    elif status & FaultBit.RECORD_LOST:
-        cls = RecordLoss
-    else:
-        cls = DeviceFault
-    return cls(text, status=status)
-
-
-def _signed(value, width):
-    return value - (1 << width) if value >> (width - 1) else value
 
 
 class Board:
@@ -135,7 +66,7 @@ class Board:
         if reg.access is Access.CMD:
             raise ValueError(f"{name} is a command register: it reads 0")
         words = self.link.read(reg.address, reg.words)
-        value = self._value(reg, words)
+        value = reg_value(reg, words)
         _log.debug("read %s = %#x", name, value & ((1 << reg.width) - 1))
         if name == "TIMEBASE":
             self._check_timebase(value)
@@ -147,7 +78,7 @@ class Board:
         last = self.last_timebase
         self.last_timebase = now
         if last is not None and now < last:
-            raise _board_reset(f"its time base went back from {last} to {now} ticks")
+            raise board_reset(f"its time base went back from {last} to {now} ticks")
 
     def read_regs(self, names):
         """``{name: value}`` for several registers, read in as few bursts as possible."""
@@ -162,30 +93,20 @@ class Board:
             base = regs[i].address
             words = self.link.read(base, regs[j].address + regs[j].words - base)
             for reg in regs[i:j + 1]:
-                out[reg.name] = self._value(reg, words[reg.address - base:][:reg.words])
+                out[reg.name] = reg_value(reg, words[reg.address - base:][:reg.words])
             i = j + 1
         _log.debug("read %s", " ".join(f"{k}={v:#x}" for k, v in out.items()))
         if "TIMEBASE" in out:
             self._check_timebase(out["TIMEBASE"])
         return out
 
-    @staticmethod
-    def _value(reg, words):
-        value = sum(w << (32 * k) for k, w in enumerate(words)) & ((1 << reg.width) - 1)
-        return _signed(value, reg.width) if reg.signed else value
-
     def write_reg(self, name, value):
         """Write register ``name``; ``rw`` writes are resent on a timeout, ``cmd`` ones are not."""
         reg = self.regs[name]
         if reg.access is Access.RO:
             raise ValueError(f"{name} is read-only")
-        lo, hi = (-(1 << (reg.width - 1)), (1 << (reg.width - 1)) - 1) if reg.signed else \
-                 (0, (1 << reg.width) - 1)
-        if not lo <= value <= hi:
-            raise ValueError(f"{name} = {value} does not fit {reg.width} bits")
-        value &= (1 << reg.width) - 1
-        words = [(value >> (32 * k)) & 0xFFFF_FFFF for k in range(reg.words)]
-        _log.debug("write %s = %#x", name, value)
+        words = reg_words(reg, value)
+        _log.debug("write %s = %#x", name, value & ((1 << reg.width) - 1))
         self.link.write(reg.address, words, idempotent=reg.access is Access.RW)
 
     def command(self, bits):
@@ -402,7 +323,7 @@ class Board:
         back = (prev - seq) % (1 << 32)
         if np.any((back > 0) & (back < 1 << 31)):      # the link drops duplicates and reorders
             i = int(np.argmax((back > 0) & (back < 1 << 31)))
-            raise _board_reset(f"its record sequence went back from {int(prev[i])} to "
+            raise board_reset(f"its record sequence went back from {int(prev[i])} to "
                                f"{int(seq[i])}")
         gaps = int(np.count_nonzero((seq - prev) % (1 << 32) != 1))
         lost = int(np.count_nonzero(recs["lost"]))
@@ -425,52 +346,10 @@ class Board:
 
     def status(self):
         """A summary dict of the board's state (JSON-friendly)."""
-        v = self.read_regs(("TIMEBASE", "RLG_COUNT", "BIAS_COUNT", "PLAT_COUNT", "DECODER_ERRORS",
-                            "PLAT_ERRORS", "CORE_STATUS", "BIAS_PHASE", "SEQ", "LOST_TOTAL"))
-        v.update(self.read_regs(("BIAS_TURNS", "BIAS_STATUS", "BIAS_REVERSALS")))
-        v.update(self.read_regs(("PLAT_TARGET", "PLAT_STATUS", "PLAT_ERROR", "PLAT_STEPS")))
-        v.update(self.read_regs(("ACC_N", "ACC_M", "ACC_STATUS", "ACC_FIRST_SEQ")))
-        v.update(self.read_regs(("FAULT_STATUS", "LINK_FRAMES_OK", "LINK_CRC_ERRORS",
-                                 "LINK_FRAMING_ERRORS", "LINK_UART_ERRORS", "LINK_ERROR_RESPONSES",
-                                 "LINK_BUSY_DROPS")))
-        bias, plat, core, acc, errors = (
-            _R[name].unpack(v[name]) for name in ("BIAS_STATUS", "PLAT_STATUS", "CORE_STATUS",
-                                                  "ACC_STATUS", "DECODER_ERRORS"))
-        info = self.info
-        return {
-            "board": None if info is None else {
-                "url": info.url, "gateware_version": "%d.%d" % info.gateware_version,
-                "build_hash": f"{info.build_hash:016x}", "clock_hz": info.clock_hz,
-                "simulated": info.simulated, "rtl": info.rtl},
-            "time_s": v["TIMEBASE"] / self.clock_hz,
-            "core": {"rlg_count": v["RLG_COUNT"], "bias_count": v["BIAS_COUNT"],
-                     "bias_phase": v["BIAS_PHASE"], "seq": v["SEQ"], "lost_total": v["LOST_TOTAL"],
-                     "decoder_errors": {"rlg": errors["rlg"], "bias": errors["bias"],
-                                        "platform": v["PLAT_ERRORS"]},
-                     "sticky_errors": core["error_flags"],
-                     "bias_index_seen": bool(core["index_seen"]),
-                     "platform_homed": bool(core["plat_homed"]), "fifo_level": core["fifo_level"]},
-            "bias": {"state": _enum_name(SeqState, bias["state"]), "turn": bias["turn"],
-                     "turns": v["BIAS_TURNS"], "fault": bool(bias["fault"]),
-                     "fault_cause": bias["fault_cause"], "motor_enable": bool(bias["motor_en"]),
-                     "motor_dir": bias["motor_dir"], "reversals": v["BIAS_REVERSALS"]},
-            "platform": {"state": _enum_name(MotionState, plat["state"]),
-                         "position": v["PLAT_COUNT"], "target": v["PLAT_TARGET"],
-                         "error": v["PLAT_ERROR"], "steps": v["PLAT_STEPS"],
-                         "moving": bool(plat["moving"]), "settled": bool(plat["settled"]),
-                         "fault": bool(plat["fault"]), "fault_cause": plat["fault_cause"],
-                         "enable": bool(plat["enable"])},
-            "accumulator": {"n": v["ACC_N"], "m": v["ACC_M"], "busy": bool(acc["busy"]),
-                            "done": bool(acc["done"]), "count": acc["count"],
-                            "first_seq": v["ACC_FIRST_SEQ"]},
-            "faults": [bit.name for bit in FaultBit if v["FAULT_STATUS"] & bit],
-            "board_link": {"frames_ok": v["LINK_FRAMES_OK"], "crc_errors": v["LINK_CRC_ERRORS"],
-                           "framing_errors": v["LINK_FRAMING_ERRORS"],
-                           "uart_errors": v["LINK_UART_ERRORS"],
-                           "error_responses": v["LINK_ERROR_RESPONSES"],
-                           "busy_drops": v["LINK_BUSY_DROPS"]},
-            "host_link": self.link.counters,
-        }
+        v = {}
+        for names in STATUS_READS:
+            v.update(self.read_regs(names))
+        return status_summary(v, self.info, self.clock_hz, self.link.counters)
 
     def close(self):
         self.link.close()
@@ -480,19 +359,6 @@ class Board:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def _board_reset(why):
-    return LinkLost(f"the board restarted under the host: {why}",
-                    hint="check the board's power and reset line; its configuration and the "
-                         "running measurement are gone: run again")
-
-
-def _enum_name(enum, value):
-    try:
-        return enum(value).name
-    except ValueError:
-        return str(value)
 
 
 def open_board(url=None, *, device=None, expected_build_hash=None, timeout=0.5, retries=2,

@@ -14,12 +14,9 @@ they change is the one from the next tick on, exactly as in the gateware:
 With a servo-ripple table (``EmulatorParams.ripple``) the table's target speed steps at every
 sector boundary the angle crosses; :class:`TableTrajectory` plans those segments lazily.
 
-Table and RLG values are piecewise "affine-rate" sequences: on a segment starting at tick
-``ta``, ``x[ta + n] = x0 + n*v0 + a*n*(n-1)/2``. Crossing searches (:meth:`first_crossing`,
-:meth:`last_crossing`) find, segment by segment and within each segment on the monotone spans,
-the first / last tick at which the value passes a boundary of an arithmetic set
-``base + j*period``: O(log) per segment visited, and correct across reversals (where the value is
-not monotonic, each monotone span is searched on its own).
+Table and RLG values are piecewise "affine-rate" sequences; their crossing searches
+(:meth:`~sim.affine_rate.AffineRate.first_crossing`, ``last_crossing``) are in
+:mod:`sim.affine_rate`, the platform's step record in :mod:`sim.platform_trajectory`.
 
 Valid stimulus (what the acquisition core's glitch filters need; :mod:`sim.fast_core` relies on
 it): successive position changes of each encoder at least ``hold`` ticks apart, i.e.
@@ -37,138 +34,15 @@ resolves those exactly.
 
 from bisect import bisect_right, bisect_left
 
-import numpy as np
+from contract.emulator import ONE
 
-from contract.emulator import ONE, PLAT_ONE
+from .affine_rate import affine_value, first_boundary, Crossing, AffineRate
+from .platform_trajectory import PlatformTrajectory
 
 __all__ = ["TableTrajectory", "RlgTrajectory", "PlatformTrajectory", "Crossing"]
 
 
-def _val(x0, v0, a, n):
-    return x0 + n * v0 + a * (n * (n - 1) // 2)
-
-
-def _split(v0, a, n0, n1):
-    """Steps ``n0..n1-1`` (rate ``v0 + a*n``) as monotone spans ``(n_start, n_end, up)``:
-    ``up`` spans have rates >= 0, the others < 0. At most two spans (the rate is affine)."""
-    if n1 <= n0:
-        return []
-    up0 = v0 + a * n0 >= 0
-    nz = None
-    if a > 0 and not up0:
-        nz = -(v0 // a)                 # first n with v0 + a*n >= 0
-    elif a < 0 and up0:
-        nz = v0 // (-a) + 1             # first n with v0 + a*n < 0
-    if nz is None or nz >= n1:
-        return [(n0, n1, up0)]
-    return [(n0, nz, up0), (nz, n1, not up0)]
-
-
-def _reach(x0, v0, a, lo, hi, bound, up):
-    """Smallest ``n`` in ``(lo, hi]`` with ``x(n) >= bound`` (``up``) / ``x(n) < bound`` on a
-    monotone span where ``lo`` fails and ``hi`` satisfies the condition."""
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        x = _val(x0, v0, a, mid)
-        if (x >= bound) if up else (x < bound):
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
-def _first_boundary(x0, v0, a, n_end, period):
-    """Smallest ``n`` in ``1..n_end`` at which ``x(n)`` (``x0 + n*v0 + a*n*(n-1)/2``) lies in
-    another cell ``[j*period, (j+1)*period)`` than ``x(n - 1)``, or None."""
-    for na, nb, up in _split(v0, a, 0, n_end):
-        xa, xb = _val(x0, v0, a, na), _val(x0, v0, a, nb)
-        if up:
-            bound = (xa // period + 1) * period
-            if bound <= xb:
-                return _reach(x0, v0, a, na, nb, bound, True)
-        else:
-            bound = (xa // period) * period
-            if bound > xb:
-                return _reach(x0, v0, a, na, nb, bound, False)
-    return None
-
-
-class Crossing(tuple):
-    """``(tick, up, value)``: at ``tick`` the value passed boundary ``value`` (from ``tick - 1``),
-    upwards (``x[tick-1] < value <= x[tick]``) or downwards (``x[tick-1] >= value > x[tick]``)."""
-    __slots__ = ()
-
-    def __new__(cls, tick, up, value):
-        return super().__new__(cls, (tick, up, value))
-
-    tick = property(lambda self: self[0])
-    up = property(lambda self: self[1])
-    value = property(lambda self: self[2])
-
-
-class _AffineRate:
-    """Crossing searches over :meth:`segment` (implemented by the subclasses)."""
-
-    def segment(self, t):
-        """``(ta, tb, x0, v0, a)`` of the segment holding the step from tick ``t`` to ``t + 1``
-        (``ta <= t < tb``; ``tb`` None when open-ended)."""
-        raise NotImplementedError
-
-    def value(self, t):
-        ta, _, x0, v0, a = self.segment(t)
-        return _val(x0, v0, a, t - ta)
-
-    def rate(self, t):
-        """``x[t + 1] - x[t]``."""
-        ta, _, _, v0, a = self.segment(t)
-        return v0 + a * (t - ta)
-
-    def first_crossing(self, t0, t_limit, base, period):
-        """First :class:`Crossing` at a tick in ``[t0, t_limit)`` of the boundaries
-        ``base + j*period`` (any integer j), or None. ``t0 >= 1``."""
-        if t0 < 1:
-            raise ValueError("crossings start at tick 1")
-        s = t0 - 1
-        while s < t_limit - 1:
-            ta, tb, x0, v0, a = self.segment(s)
-            s_end = t_limit - 1 if tb is None else min(tb, t_limit - 1)
-            for na, nb, up in _split(v0, a, s - ta, s_end - ta):
-                xa, xb = _val(x0, v0, a, na), _val(x0, v0, a, nb)
-                if up:
-                    bound = base + ((xa - base) // period + 1) * period       # smallest > xa
-                    if bound <= xb:
-                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, True), True, bound)
-                else:
-                    bound = base + ((xa - base) // period) * period           # largest <= xa
-                    if bound > xb:
-                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, False), False, bound)
-            s = s_end
-        return None
-
-    def last_crossing(self, t_end, t_min, base, period):
-        """Last :class:`Crossing` at a tick in ``[t_min, t_end)`` of the boundaries
-        ``base + j*period``, or None. ``t_min >= 1``."""
-        if t_min < 1:
-            raise ValueError("crossings start at tick 1")
-        s_hi = t_end - 1                 # steps t_min-1 .. t_end-2
-        while s_hi > t_min - 1:
-            ta, tb, x0, v0, a = self.segment(s_hi - 1)
-            s_lo = max(ta, t_min - 1)
-            for na, nb, up in reversed(_split(v0, a, s_lo - ta, s_hi - ta)):
-                xa, xb = _val(x0, v0, a, na), _val(x0, v0, a, nb)
-                if up:
-                    bound = base + ((xb - base) // period) * period           # largest <= xb
-                    if bound > xa:
-                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, True), True, bound)
-                else:
-                    bound = base + ((xb - base) // period + 1) * period       # smallest > xb
-                    if bound <= xa:
-                        return Crossing(ta + _reach(x0, v0, a, na, nb, bound, False), False, bound)
-            s_hi = s_lo
-        return None
-
-
-class TableTrajectory(_AffineRate):
+class TableTrajectory(AffineRate):
     """Bias-table angle ``theta`` (2^-64 rev) and velocity ``omega`` (2^-64 rev/tick) under the
     drive changes given by :meth:`set_drive`; the emulator parameters are ``params``
     (:class:`contract.emulator.EmulatorParams`).
@@ -230,7 +104,7 @@ class TableTrajectory(_AffineRate):
             return
         sign = 1 if d > 0 else -1
         self._append(tick, theta, omega, sign * alpha)
-        self._append(tick + n, _val(theta, omega, sign * alpha, n), target, 0)
+        self._append(tick + n, affine_value(theta, omega, sign * alpha, n), target, 0)
 
     def _append(self, t, x0, v0, a):
         self._ts.append(t)
@@ -257,15 +131,15 @@ class TableTrajectory(_AffineRate):
                 continue
             a = p.alpha if target > omega else -p.alpha
             n_end = -(-abs(target - omega) // p.alpha)
-            n = _first_boundary(theta, omega, a, n_end, period)
+            n = first_boundary(theta, omega, a, n_end, period)
             self._append(t0, theta, omega, a)
             if n is None or n == n_end:
-                self._pending = (t0 + n_end, _val(theta, omega, a, n_end), target)
+                self._pending = (t0 + n_end, affine_value(theta, omega, a, n_end), target)
                 if self._ramping:
                     self._ramping = False
                     self.knots.append(t0 + n_end)
             else:
-                self._pending = (t0 + n, _val(theta, omega, a, n), omega + a * n)
+                self._pending = (t0 + n, affine_value(theta, omega, a, n), omega + a * n)
 
     def plan(self, t):
         """Makes the segments (and :attr:`knots`) final up to tick ``t``."""
@@ -329,7 +203,7 @@ class TableTrajectory(_AffineRate):
         return self.next_bias_crossing(t0, t_limit, 0, 1)
 
 
-class RlgTrajectory(_AffineRate):
+class RlgTrajectory(AffineRate):
     """RLG ``rho = theta * rlg_cpr + phi`` (2^-64 count) of table ``table`` and the input-rate
     schedule given by :meth:`set_rate`."""
 
@@ -384,7 +258,7 @@ class RlgTrajectory(_AffineRate):
         ta = max(ta_t, ta_r)
         tb = tb_t if tb_r is None else tb_r if tb_t is None else min(tb_t, tb_r)
         n = ta - ta_t
-        theta = _val(x0, v0, a, n)
+        theta = affine_value(x0, v0, a, n)
         omega = v0 + a * n
         phi = self._phi[k] + self._r[k] * (ta - ta_r)
         return ta, tb, theta * cpr + phi, omega * cpr + self._r[k], a * cpr
@@ -416,101 +290,3 @@ class RlgTrajectory(_AffineRate):
         base = ONE + self.params.quad_skew
         c = self.first_crossing(t0, t_limit, base, 4 * ONE)
         return None if c is None else (c.tick, c.up, (c.value - base) // ONE + 1)
-
-
-class PlatformTrajectory:
-    """Platform angle ``pi`` (2^-32 count) from counted step pulses.
-
-    Steps are kept as numpy ``int64`` chunks (a 180° move of the paper's platform is 288k steps;
-    Python lists of ints would cost tens of MB per move)."""
-
-    def __init__(self, params):
-        self.params = params
-        self._chunks_t = []             # arrays of the cycles of the counted rising edges
-        self._chunks_pi = []            # arrays of pi after each of those steps
-        self._starts = []               # first tick of each chunk
-        self._n = 0
-        self.index_entries = []         # ticks at which the position enters the index state
-
-    def add_step(self, tick, up):
-        """A counted step (rising ``plat_step`` with ``plat_en``, not stalled) seen in cycle
-        ``tick``, ``up`` = ``plat_dir``; the encoder moves at ``tick + 1``."""
-        self.add_steps([tick], [up])
-
-    def _last(self):
-        """(tick, pi) of the last step, or (-1, pi0)."""
-        if not self._chunks_t:
-            return -1, self.params.pi0
-        return int(self._chunks_t[-1][-1]), int(self._chunks_pi[-1][-1])
-
-    def add_steps(self, ticks, ups):
-        """Several steps at once (ticks strictly increasing, after every earlier step)."""
-        ticks = np.asarray(ticks, dtype=np.int64).reshape(-1)
-        if not ticks.size:
-            return
-        prev, start = self._last()
-        if ticks[0] <= prev or np.any(np.diff(ticks) <= 0):
-            raise ValueError("step ticks must increase strictly")
-        inc = self.params.plat_step_inc
-        ups = np.asarray(ups, dtype=bool).reshape(-1)
-        if ups.shape != ticks.shape:
-            raise ValueError("ticks and ups differ in length")
-        pis = start + np.cumsum(np.where(ups, inc, -inc).astype(np.int64))
-        p = self.params
-        mask, idx = (1 << p.plat_cpr_log2) - 1, p.plat_index_pos
-        pos = pis >> 32
-        old = np.concatenate([[start >> 32], pos[:-1]])
-        hits = np.nonzero((pos != old) & ((pos & mask) == idx))[0]
-        self.index_entries.extend((ticks[hits] + 1).tolist())
-        self._chunks_t.append(ticks)
-        self._chunks_pi.append(pis)
-        self._starts.append(int(ticks[0]))
-        self._n += len(ticks)
-
-    def truncate(self, tick):
-        """Takes back every step counted after cycle ``tick``; returns how many."""
-        removed = 0
-        while self._chunks_t and self._chunks_t[-1][0] > tick:
-            removed += len(self._chunks_t.pop())
-            self._chunks_pi.pop()
-            self._starts.pop()
-        if self._chunks_t:
-            keep = int(np.searchsorted(self._chunks_t[-1], tick, side="right"))
-            removed += len(self._chunks_t[-1]) - keep
-            self._chunks_t[-1] = self._chunks_t[-1][:keep]
-            self._chunks_pi[-1] = self._chunks_pi[-1][:keep]
-            if not keep:
-                self._chunks_t.pop(), self._chunks_pi.pop(), self._starts.pop()
-        self._n -= removed
-        self.index_entries = [t for t in self.index_entries if t <= tick + 1]
-        return removed
-
-    @property
-    def steps(self):
-        return self._n
-
-    def step_list(self):
-        """``(ticks, pis)``: every counted step's cycle and pi after it, as Python lists."""
-        if not self._chunks_t:
-            return [], []
-        return (np.concatenate(self._chunks_t).tolist(), np.concatenate(self._chunks_pi).tolist())
-
-    def pi(self, t):
-        """Platform angle at tick ``t``, 2^-32 count."""
-        k = bisect_left(self._starts, t) - 1          # last chunk with a step before cycle t
-        if k < 0:
-            return self.params.pi0
-        i = int(np.searchsorted(self._chunks_t[k], t, side="left"))   # its steps before cycle t
-        return int(self._chunks_pi[k][i - 1])
-
-    def position(self, t):
-        """Platform-encoder position at tick ``t``, counts (unbounded)."""
-        return self.pi(t) >> 32
-
-    def pins(self, t):
-        return self.params.plat_pins(self.pi(t))
-
-    def first_index_entry(self, t0):
-        """First tick >= ``t0`` at which the position enters the index state, or None."""
-        i = bisect_left(self.index_entries, t0)
-        return self.index_entries[i] if i < len(self.index_entries) else None

@@ -14,8 +14,8 @@ from host.errors import (ProtocolMismatch, GatewareMismatch, NoBoard, LinkTimeou
 from host.link import Link
 from host.transport import DeviceTransport
 from sim.accumulator_model import moving_average_literal
-from sim.fake_board import FakeBoard
-from sim.usb_ftdi import emulated_usb
+from sim.doubles.fake_board import FakeBoard
+from sim.doubles.usb_ftdi import emulated_usb
 
 
 def board_of(fake=None, **kw):

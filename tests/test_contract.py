@@ -195,7 +195,7 @@ def test_twin_status_words_match_contract():
 def test_fake_board_status_words_match_gateware():
     """The fake board's BIAS_STATUS bit 20 is the motor enable and its PLAT_STATUS has dir,
     as in the gateware."""
-    from sim.fake_board import FakeBoard
+    from sim.doubles.fake_board import FakeBoard
     fake = FakeBoard()
     bias = REGISTERS["BIAS_STATUS"]
     assert bias.unpack(fake._status(bias))["motor_en"] == 0

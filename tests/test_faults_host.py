@@ -23,7 +23,7 @@ from host.datafile import read_datafile
 from host.errors import (NfError, UsageError, FindFailed, LinkLost, GatewareMismatch, DataFileError)
 from host.link import Link
 from host.transport import Transport
-from sim.fake_board import FakeBoard
+from sim.doubles.fake_board import FakeBoard
 from sim.preset import Preset
 from sim.server import BoardServer
 from test_procedures import Wire, records_in, wired  # noqa: F401  (wired is a fixture)

@@ -13,7 +13,7 @@ from contract.registers import REGISTERS, MAGIC, Command, FaultBit
 from host.errors import LinkTimeout, ProtocolMismatch, CommandRejected
 from host.link import Link
 from host.transport import DeviceTransport
-from sim.fake_board import FakeBoard
+from sim.doubles.fake_board import FakeBoard
 
 
 def link_to(device, **kw):

@@ -27,7 +27,7 @@ from host.cli import main
 from host.datafile import read_datafile
 from host.errors import (UsageError, NoBoard, LinkLost, ProtocolMismatch, FindFailed)
 from host.solvers import sigma_gyro, sigma_azimuth_eq6
-from sim.fake_board import FakeBoard
+from sim.doubles.fake_board import FakeBoard
 from sim.server import BoardServer
 from sim.twin import board_from_options
 

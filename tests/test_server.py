@@ -10,7 +10,7 @@ from contract.protocol import encode_frame, FrameType
 from contract.registers import MAGIC
 from host.board import open_board
 from host.errors import UsageError, LinkLost
-from sim.fake_board import FakeBoard
+from sim.doubles.fake_board import FakeBoard
 from sim.server import BoardServer, check_loopback, parse_listen
 
 

@@ -13,7 +13,7 @@ from host.board import open_board
 from host.cli import main
 from host.errors import NoBoard
 from host.transport import SIM_BUSY, SIM_BUSY_LINE
-from sim.fake_board import FakeBoard
+from sim.doubles.fake_board import FakeBoard
 from sim.server import BoardServer
 from sim.twin import board_from_options
 

@@ -14,8 +14,8 @@ from host import errors
 from host.errors import NoBoard, PermissionDenied, LinkLost, UsageError
 from host.transport import (DeviceTransport, open_transport, ftdi_candidates, _errno_of,
                             _link_error, _open_error)
-from sim.fake_board import FakeBoard
-from sim.usb_ftdi import emulated_usb, ft231x, ft2232h
+from sim.doubles.fake_board import FakeBoard
+from sim.doubles.usb_ftdi import emulated_usb, ft231x, ft2232h
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -1,5 +1,5 @@
-"""sim.usb_ftdi: the emulated FTDI bridges as pyusb and pyftdi see them, and pyftdi's own serial
-code end to end against the fake board (ftdi://ftdi:ft231x/1, ftdi://ftdi:2232h/2)."""
+"""sim.doubles.usb_ftdi: the emulated FTDI bridges as pyusb and pyftdi see them, and pyftdi's
+own serial code end to end against the fake board (ftdi://ftdi:ft231x/1, ftdi://ftdi:2232h/2)."""
 
 import array
 
@@ -14,9 +14,9 @@ from host.errors import LinkLost, LinkTimeout, PermissionDenied
 from host.link import Link
 from host.board import Board
 from host.transport import open_transport
-from sim.fake_board import FakeBoard
-from sim.usb_ftdi import (EmulatedBackend, emulated_usb, ft231x, ft2232h, decode_baudrate,
-                          MODEM_STATUS_IDLE)
+from sim.doubles.fake_board import FakeBoard
+from sim.doubles.usb_ftdi import (EmulatedBackend, emulated_usb, ft231x, ft2232h,
+                                  decode_baudrate, MODEM_STATUS_IDLE)
 
 URLS = {"ft231x": "ftdi://ftdi:ft231x/1", "ft2232h": "ftdi://ftdi:2232h/2"}
 
@@ -182,6 +182,6 @@ def test_emulated_usb_restores_pyftdi():
     from pyftdi.usbtools import UsbTools
     before = UsbTools.BACKENDS
     with emulated_usb(ft231x(None)):
-        assert UsbTools.BACKENDS == ("sim.usb_ftdi",)
+        assert UsbTools.BACKENDS == ("sim.doubles.usb_ftdi",)
     assert UsbTools.BACKENDS == before and not UsbTools.Devices
     assert isinstance(array.array("B"), array.array)

@@ -23,9 +23,9 @@ modem-status bytes (0x01 | lines, 0x60 | line errors): the chip's format, which 
 How pyftdi is made to use it: ``pyftdi.usbtools.UsbTools`` loads its backend by importing each
 module named in the class attribute ``UsbTools.BACKENDS`` and calling its ``get_backend()``; it
 caches enumerated devices in ``UsbTools.UsbDevices`` and open ones in ``UsbTools.Devices``.
-:func:`emulated_usb` sets ``BACKENDS = ("sim.usb_ftdi",)``, installs an :class:`EmulatedBackend`
-returned by this module's :func:`get_backend`, flushes both caches, and restores everything on
-exit. No monkeypatching of pyusb itself is needed: pyusb's ``usb.core.Device`` works with any
+:func:`emulated_usb` sets ``BACKENDS = ("sim.doubles.usb_ftdi",)``, installs an
+:class:`EmulatedBackend` returned by this module's :func:`get_backend`, flushes both caches, and
+restores everything on exit. No monkeypatching of pyusb itself is needed: pyusb's ``usb.core.Device`` works with any
 object implementing ``usb.backend.IBackend``.
 """
 
