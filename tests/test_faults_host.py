@@ -175,7 +175,7 @@ def test_replay_of_an_interrupted_find(wired, monkeypatch, tmp_path, capsys):
         e = real(records, inst, **kw)
         live[kw.get("label")] = e[0]
         return e
-    monkeypatch.setattr(procedures, "_estimate", spy)
+    monkeypatch.setattr("host.find._estimate", spy)     # fine_find looks it up there
     wires = wired(fail_after_records=90)             # lost during the second fine dwell
     out = tmp_path / "cut.nfr"
     assert main(["find", "--sim", "--seed", "6", "--east", "42.75", "--turns", "8",

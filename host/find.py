@@ -1,0 +1,202 @@
+"""The find algorithm: the bias table started at the find's cycle, the coarse find
+(:mod:`host.coarse`), the east-west two-position fine find (:func:`fine_find`: the sensitive axis
+turned to east or west, one dwell, a 180° turn, a second dwell; the exact two-position solution
+with the two measured platform angles, :func:`host.solvers.two_position`), and the final solve
+(:func:`_final_solve`: one weighted solve over every position, coarse ones included,
+:func:`host.solvers.joint_solve`). :func:`_run_find` is one whole find on an open session;
+:func:`_find_config` is the find's options for the data file's header.
+"""
+
+import dataclasses
+import math
+
+from contract.registers import REGISTERS
+from .errors import UsageError
+from . import estimators as est
+from .samples import cycle_length, platform_angle
+from .solvers import two_position, joint_solve
+from .coarse import find_turns, coarse_find, fine_samples_for_budget, nearer_of_east_west
+from .dwell import _estimate, _cycles, _dwell, estimate_dwells, whole_cycles_for
+from .noise import residual_stats
+from .cleanup import _step
+from .live_sigma import _LiveSigma
+from .find_result import _result
+
+_TWO_PI = 2 * math.pi
+
+
+def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=None,
+              p1=None, progress=None, target_sigma=None, coarse=None):
+    """The east-west two-position fine find around the coarse azimuth ``az0``.
+
+    ``samples``: full revolutions per position (default the preset's; rounded to whole bias
+    cycles for every estimator but the optimal one, :func:`host.dwell.whole_cycles_for`);
+    ``target_sigma`` (rad): end a dwell early, where it may end, once the live 1σ of the
+    azimuth (:class:`_LiveSigma`) is at or below it. Sets ``session.last_dwells`` (the two
+    :class:`host.dwell.Dwell`) and ``session.live`` (the live σ). ``coarse``: the
+    coarse find (:class:`host.coarse.CoarseResult`), whose positions the live σ counts. Without
+    ``p1`` the sensitive axis goes first to east or to west, whichever is nearer."""
+    inst = session.inst
+    n = samples or inst.samples
+    if p1 is None:
+        p1 = nearer_of_east_west(az0, session.platform_angle())
+    whole = whole_cycles_for(estimator)
+    total = _cycles(n, inst) * cycle_length(inst.turns) if whole else n
+    if estimator == "moving" and moving_points is not None and moving_points > total:
+        raise UsageError(f"-M {moving_points} is more than the {total} samples of a dwell: the "
+                         f"moving average needs 1 <= M <= N",
+                         hint=f"give -M {total // 3} (about a third of N) or a longer dwell")
+    extra = [] if coarse is None else list(zip(coarse.angles, coarse.samples))
+    live = _LiveSigma(session, estimator=estimator, m=moving_points, target=target_sigma,
+                      progress=progress, total=total, az0=az0, p1=p1,
+                      extra=extra)
+    if coarse is not None:          # the noise model pooled over the dwells so far
+        live.pool = [residual_stats(s) for s in coarse.samples]
+    session.event("fine_find", azimuth=az0, p1=p1)
+    angles, ests, dwells = [], [], []
+    for i, p in enumerate((p1, p1 + math.pi)):
+        _step(progress, 0, live.total, f"fine find {i + 1}/2: platform move")
+        session.move_to(p)
+        d = _dwell(session, n, f"fine{i + 1}", live=live, whole_cycles=whole)
+        e, smp = _estimate(d, inst, estimator=estimator, m=moving_points,
+                           clock_hz=session.clock_hz, label=f"fine position {i + 1}")
+        ests.append(e)
+        dwells.append(d)
+        angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
+        if i == 0:
+            live.first_done(e, smp)
+    # the final rates with one noise model measured on both dwells
+    ests = [e for e, _ in estimate_dwells(dwells, inst, estimator=estimator,
+                                          m=moving_points, clock_hz=session.clock_hz,
+                                          labels=["fine position 1", "fine position 2"])]
+    session.last_dwells = dwells
+    session.live = live
+    sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
+                       latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
+                       az0_hint=az0)
+    return sol, ests, angles
+
+
+def compare_estimators(session, dwells, angles, *, az0, moving_points=None):
+    """The azimuth of every estimator on the same two :class:`host.dwell.Dwell`:
+    ``{name: azimuth}``."""
+    out = {}
+    for name in est.ESTIMATORS:
+        pair = [e for e, _ in estimate_dwells(dwells, session.inst,
+                                              estimator=name, m=moving_points,
+                                              clock_hz=session.clock_hz)]
+        sol = two_position(pair[0].rate, pair[1].rate, p1=angles[0], p2=angles[1],
+                           latitude=session.latitude, az0_hint=az0)
+        out[name] = sol.azimuth
+    return out
+
+
+def _final_solve(inst, *, latitude, clock_hz, fine, coarse, estimator, moving_points, az0):
+    """The fine pair's rates and, after a coarse find, one weighted solve over every position
+    (:func:`host.solvers.joint_solve`), with one noise model pooled over all dwells. ``fine``,
+    ``coarse``: the :class:`host.dwell.Dwell` of the fine pair and of the coarse positions; ``az0``:
+    the azimuth the find steered by (the branch; None: position 1 at east). Returns
+    ``(solution, fine estimates, fine platform angles, fine samples, coarse estimates)``."""
+    dwells = list(fine) + list(coarse)
+    labels = ["fine position 1", "fine position 2"] + [
+        f"coarse position {i + 1}" for i in range(len(dwells) - 2)]
+    pairs = estimate_dwells(dwells, inst, estimator=estimator, m=moving_points,
+                            clock_hz=clock_hz, labels=labels)
+    ests = [e for e, _ in pairs]
+    angles = [platform_angle(s, plat_cpr=inst.plat_cpr) for _, s in pairs]
+    if az0 is None:
+        az0 = (math.pi / 2 - angles[0]) % _TWO_PI
+    sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
+                       latitude=latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
+                       az0_hint=az0)
+    if len(ests) > 2:
+        sol = joint_solve(sol, [e.rate for e in ests], angles, [e.sigma for e in ests],
+                          latitude=latitude)
+    return sol, ests[:2], angles[:2], [s for _, s in pairs[:2]], ests[2:]
+
+
+def _run_find(session, *, estimator, samples, moving_points, east_angle, progress, coarse=True,
+              target_sigma=None, turns=None):
+    b = session.board
+    coarse_turns, fine_turns = find_turns(estimator, turns, session.inst.turns)
+    session.inst = dataclasses.replace(
+        session.inst, turns=coarse_turns if east_angle is None else fine_turns)
+    inst = session.inst
+    t0 = b.board_time()
+    b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0,
+                acc_k=inst.rlg_cpr, bias_mark_timeout=max(10.0, 4 * inst.revolution_time))
+    b.set_platform_profile(inst.profile())
+    b.stream(True)
+    session.event("bias_turns", turns=inst.turns)
+    if not REGISTERS["BIAS_STATUS"].unpack(b.read_reg("BIAS_STATUS"))["motor_en"]:
+        b.bias_start()
+        session.event("bias_start")
+        session.wait_records(1)     # the table runs (the first revolution is not a sample)
+    c = None
+    if east_angle is None:
+        c = coarse_find(session, estimator=estimator,
+                        step=lambda d, n, lb: _step(progress, d, n, lb))
+        az0 = c.azimuth
+        if fine_turns != inst.turns:    # the half cycle in progress ends during the move
+            b.configure(bias_turns=fine_turns)
+            session.inst = inst = dataclasses.replace(inst, turns=fine_turns)
+            session.event("bias_turns", turns=fine_turns)
+        here = session.platform_angle()
+        p1 = nearer_of_east_west(az0, here)
+        if samples is None and not whole_cycles_for(estimator):   # the paper's: its 48
+            samples = fine_samples_for_budget(
+                session, coarse=c, elapsed=b.board_time() - t0,
+                move_to_east=(p1 - here + math.pi) % _TWO_PI - math.pi, turns=fine_turns)
+    else:
+        p1 = east_angle
+        az0 = (math.pi / 2 - east_angle) % _TWO_PI
+    sol, ests, angles = fine_find(session, az0=az0, estimator=estimator, samples=samples,
+                                  moving_points=moving_points, p1=p1, progress=progress,
+                                  target_sigma=target_sigma, coarse=c)
+    sol, ests, angles, smps, coarse_ests = _final_solve(
+        inst, latitude=session.latitude, clock_hz=session.clock_hz,
+        fine=session.last_dwells, coarse=c.dwells if c is not None else (), estimator=estimator,
+        moving_points=moving_points, az0=az0)
+    res = _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
+                  dwells=session.last_dwells, samples=smps, live=session.live,
+                  coarse_estimates=coarse_ests)
+    session.event("result", azimuth=res["azimuth"], azimuth_sigma=res["azimuth_sigma"],
+                  find_duration=res["find_duration"])
+    return res
+
+
+def _samples_of(samples, dwell, inst):
+    """Full revolutions per fine position: ``samples``, or ``dwell`` seconds in revolutions of
+    the bias table at its rate (None: the find's time budget, or the preset's)."""
+    if dwell is not None:
+        return max(2, round(dwell / inst.revolution_time))
+    return samples
+
+
+def _find_config(*, estimator, samples, dwell, moving_points, target_sigma, east_angle, arw,
+                 turns, **more):
+    """``config(instrument)`` for the data file's header: the find's options as given and as
+    resolved on the instrument (SI: rad, s; ``arw`` rad/√s; None: not given, the default)."""
+    def config(inst):
+        coarse_turns, fine_turns = find_turns(estimator, turns, inst.turns)
+        revs = _samples_of(samples, dwell, inst)
+        whole = whole_cycles_for(estimator)
+        return {
+            "options": {"estimator": estimator, "samples": samples, "dwell": dwell,
+                        "moving_points": moving_points, "target_sigma": target_sigma,
+                        "east_angle": east_angle, "arw": arw, "turns": turns, **more},
+            "resolved": {
+                "estimator": estimator, "moving_points": moving_points,
+                "coarse_find": east_angle is None,
+                "revolutions_per_position": (2 * fine_turns * _cycles(revs, inst) if whole
+                                             and revs else revs),
+                "cycles_per_position": (_cycles(revs, inst) if whole and revs else None),
+                "whole_cycles": whole,
+                "coarse_turns": coarse_turns if east_angle is None else None,
+                "fine_turns": fine_turns,
+                "revolution_time": inst.revolution_time,
+                "noise": "calibration (--arw)" if arw else "measured on the find's dwells"},
+            "note": ("revolutions_per_position None: what the find's time budget leaves after "
+                     "the coarse find; each dwell_start event says the revolutions it planned"),
+        }
+    return config
