@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 BOARD  ?= ulx3s-25f
 
-.PHONY: install test sim bitstream find bench clean
+.PHONY: install test test-fast sim bitstream find bench clean
 
 install: $(STAMP)
 
@@ -18,6 +18,10 @@ $(STAMP): pyproject.toml
 ## every test: unit tests, cocotb benches under Verilator, both bitstreams as synthesis tests
 test: install
 	$(PY) -m pytest
+
+## the edit loop: every test but the cocotb benches, the bitstreams and the slow studies
+test-fast: install
+	$(PY) -m pytest -m "not synthesis and not cocotb and not slow"
 
 ## only the cocotb testbenches
 sim: install

@@ -179,6 +179,7 @@ def _check(code, out, err, allowed, argv):
         assert len(errors) == 1, (argv, err)
 
 
+@pytest.mark.slow
 def test_generated_command_lines(scratch, monkeypatch, capsys):
     """Any argument list: exit 0 or 2 (the procedures are stubs that return at once, so this is
     the parser, the checks across arguments and the preset's validation), never a traceback."""

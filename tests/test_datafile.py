@@ -352,6 +352,7 @@ def odd_layouts(draw):
 @settings(max_examples=10000, deadline=None, database=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(st.one_of(st.binary(max_size=300), mutated(), odd_layouts()))
+@pytest.mark.slow
 def test_fuzz_reader_raises_only_data_file_errors(blob):
     try:
         df = parse_datafile(blob)

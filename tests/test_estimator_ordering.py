@@ -19,6 +19,9 @@ import pytest
 from host.procedures import compare_estimators
 from twin_finds import east_fine_find, wrapped
 
+#: Statistical studies over minutes: make test runs them, make test-fast does not.
+pytestmark = pytest.mark.slow
+
 RUNS = 50
 SAMPLES = 48
 ARCSEC = math.pi / 180 / 3600

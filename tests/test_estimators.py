@@ -131,6 +131,7 @@ def _as_dicts(rec):
     return [{name: int(r[name]) for name in RECORD_DTYPE.names} for r in rec]
 
 
+@pytest.mark.slow
 def test_gateware_sums_bit_exact_against_model():
     """gateware_sums == sim.accumulator_model.accumulate on 1200 random dwells: N, M, K random
     (incl. bad parameters and partial dwells), counts and ticks near their wraps, random flags."""

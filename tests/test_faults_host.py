@@ -316,6 +316,7 @@ def wire_bytes(seed, extra):
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(seed=st.integers(0, 2**32 - 1), extra=st.binary(max_size=24),
        cuts=st.lists(st.integers(1, 64), max_size=3), request=st.booleans())
+@pytest.mark.slow
 def test_fuzz_frame_decoder_raises_only_documented_errors(seed, extra, cuts, request):
     """10,000 byte streams through the host's link: only the documented errors, every whole
     record frame taken or counted, no stale record kept."""

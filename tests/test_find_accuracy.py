@@ -127,6 +127,7 @@ def test_platform_angle_has_no_bias_against_the_twin():
     assert abs(np.mean(diffs)) < 0.15, diffs
 
 
+@pytest.mark.slow
 def test_sigma_matches_the_scatter_off_east():
     """Fine finds with position 1 at random offsets within ±1° of the true east and random true
     azimuths, lock-in on, fixed seeds: the reported 1σ (measured on the data, not the preset's

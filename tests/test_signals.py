@@ -47,6 +47,7 @@ def _one(tmp_path, i, rng):
             "path": path}
 
 
+@pytest.mark.slow
 def test_signals_stop_a_find_at_random_moments(tmp_path):
     rng = random.Random(17)
     tries, i = [], 0

@@ -9,6 +9,7 @@ runs the RMS has a statistical uncertainty of about 1/sqrt(2 RUNS) = 7 %."""
 import math
 
 import numpy as np
+import pytest
 
 from twin_finds import east_fine_find, wrapped
 from host.solvers import sigma_gyro, sigma_azimuth_eq6
@@ -18,6 +19,7 @@ ARW_DEG_RTH = 5e-3          # deg/sqrt(h): 0.7 count of noise per 2-s sample
 SETTINGS = {"rlg.arw": str(ARW_DEG_RTH)}
 
 
+@pytest.mark.slow
 def test_ordinary_average_scatter_matches_eq8():
     errors, durations = [], []
     for seed in range(1000, 1000 + RUNS):

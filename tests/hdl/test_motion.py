@@ -134,6 +134,7 @@ def test_case_names_unambiguous():
     assert not [(a, b) for a in names for b in names if a != b and b.endswith(a)]
 
 
+@pytest.mark.slow
 def test_gt_const():
     """The carry-free constant comparator against Python's ``>``: the velocity caps of several
     step widths and edge constants, at the values around each constant and at random ones."""
