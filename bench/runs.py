@@ -22,7 +22,8 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from host import estimators as est
-from host.procedures import open_session, fine_find, compare_estimators, _estimate
+from host.dwell import estimate_dwell
+from host.procedures import open_session, fine_find, compare_estimators
 from host.solvers import two_position
 
 __all__ = ["ESTIMATOR_NAMES", "fine_find_run", "sweep_run", "run_tasks", "find_time_of_samples",
@@ -65,7 +66,7 @@ def _per_estimator(session, dwells, angles, *, truth):
     az = compare_estimators(session, dwells, angles, az0=truth)
     out, meta = {}, {}
     for name in ESTIMATOR_NAMES:
-        pair = [_estimate(r, inst, estimator=name, m=None, clock_hz=clock)
+        pair = [estimate_dwell(r, inst, estimator=name, m=None, clock_hz=clock)
                 for r in dwells]
         ests = [p[0] for p in pair]
         fn = est.ESTIMATORS[name]

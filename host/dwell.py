@@ -13,7 +13,8 @@ from .errors import FindFailed
 from .noise import residual_stats, pooled_noise
 from .samples import samples_from_records, select_dwell, cycle_length, calibrate_k, Reason
 
-__all__ = ["MIN_SAMPLES", "Dwell", "estimate_dwells", "whole_cycles_for", "dwell_start"]
+__all__ = ["MIN_SAMPLES", "Dwell", "estimate_dwells", "whole_cycles_for", "dwell_start",
+           "estimate_dwell"]
 
 #: Fewest good samples a position's rate is computed from.
 MIN_SAMPLES = 4
@@ -183,7 +184,7 @@ def _checked(e, label):
     return e
 
 
-def _estimate(dwell, inst, *, estimator, m, clock_hz, k=None, label="dwell", pool=()):
+def estimate_dwell(dwell, inst, *, estimator, m, clock_hz, k=None, label="dwell", pool=()):
     """The rate of one :class:`Dwell`; returns ``(RateEstimate, Samples)``. FindFailed when the
     dwell cannot give one."""
     samples = _select(dwell, inst, label=label)
@@ -192,6 +193,9 @@ def _estimate(dwell, inst, *, estimator, m, clock_hz, k=None, label="dwell", poo
     except ValueError as exc:
         raise _too_few(label, samples, exc) from exc
     return _checked(e, label), samples
+
+
+_estimate = estimate_dwell     # the name the find's modules call it by
 
 
 def estimate_dwells(dwells, inst, *, estimator, m, clock_hz, labels=None):
