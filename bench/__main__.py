@@ -45,6 +45,7 @@ def main(argv=None):
     config = paper.QUICK if args.quick else paper.FULL
     t0 = time.monotonic()
     info = machine.machine_info()
+    git_start = machine.git_info(ROOT)     # the code the runs import is the tree's at the start
 
     def say(msg):
         print(f"[bench {time.monotonic() - t0:6.0f} s] {msg}", flush=True)
@@ -82,7 +83,7 @@ def main(argv=None):
     gw = gateware.collect(ROOT, build_missing=not args.no_build,
                           build_instrument=args.build_instrument)
     out = {
-        "machine": info, "git": machine.git_info(ROOT), "jobs": jobs,
+        "machine": info, "git": git_start, "git_at_end": machine.git_info(ROOT), "jobs": jobs,
         "config_name": "quick" if args.quick else "full", "config": paper.config_dict(config),
         "analysis": analysis, "gateware": gw,
         "speed": {"one_find": one, "runs": speed.of_runs(results, sweep=sweep, wall=wall,

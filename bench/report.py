@@ -19,7 +19,10 @@ def _machine(r):
     m, g = r["machine"], r["git"]
     dirty = " (work tree differs from it in: " + ", ".join(g["dirty_files"]) + ")" \
         if g.get("dirty_files") else ""
-    return [f"- commit `{g['commit']}` — {g['subject']}{dirty}",
+    end = r.get("git_at_end") or g
+    moved = (f"; the work tree moved to `{end['commit']}` during the run (the runs had imported "
+             "the code at the start)") if end.get("commit") != g.get("commit") else ""
+    return [f"- commit `{g['commit']}` at the start — {g['subject']}{dirty}{moved}",
             f"- machine: kind `{m['machine_kind']}`, {m['cpu']}, {m['cpus']} CPUs, "
             f"{m['memory_gib']} GiB; {m['system']}; Python {m['python']}; "
             + ", ".join(f"{k} {v}" for k, v in m["packages"].items()),
