@@ -4,6 +4,8 @@ the records received, close the data file with the reason, close the board; a lo
 says where and how many records were saved), and the link's counters for its result.
 """
 
+import contextlib
+
 import numpy as np
 
 from contract.registers import Command
@@ -14,6 +16,18 @@ from .errors import LinkLost
 def _step(progress, done, total, label):
     if progress is not None:
         progress.step(done, total, label)
+
+
+@contextlib.contextmanager
+def finished(session):
+    """``with finished(session):`` a procedure's body, then :func:`_finish` with the exception
+    that ended it (None when it ran to the end), which it re-raises."""
+    try:
+        yield session
+    except BaseException as exc:
+        _finish(session, exc)
+        raise
+    _finish(session, None)
 
 
 def _finish(session, exc):

@@ -1,7 +1,7 @@
 """The subcommands that find north on a board: ``find`` (one find), ``campaign`` (finds in a row
 and their spread) and ``sweep`` (fine finds with the platform stepped across east: linearity).
 Each opens a session, runs :func:`host.find._run_find` and cleans up
-(:func:`host.cleanup._finish`) whatever happens.
+(:func:`host.cleanup.finished`) whatever happens.
 """
 
 import math
@@ -11,7 +11,7 @@ import numpy as np
 from .errors import UsageError
 from . import estimators as est
 from .session import open_session
-from .cleanup import _step, _finish, _link_summary
+from .cleanup import _step, finished, _link_summary
 from .find import fine_find, _run_find, _samples_of, _find_config
 
 _TWO_PI = 2 * math.pi
@@ -30,18 +30,12 @@ def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latit
                          estimator=estimator, samples=samples, dwell=dwell,
                          moving_points=moving_points, target_sigma=target_sigma,
                          east_angle=east_angle, arw=arw, turns=turns))
-    exc = None
-    try:
+    with finished(s):
         res = _run_find(s, estimator=estimator, samples=_samples_of(samples, dwell, s.inst),
                         moving_points=moving_points, east_angle=east_angle, progress=progress,
                         target_sigma=target_sigma, turns=turns)
         s.board.bias_stop()
         res["link"] = _link_summary(s)
-    except BaseException as e:
-        exc = e
-        raise
-    finally:
-        _finish(s, exc)
     if plot is not None:
         from .plots import plot_live_sigma
         plot_live_sigma(plot, s.live.trace, target=target_sigma, result=res)
@@ -60,8 +54,7 @@ def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, setting
                          estimator=estimator, samples=samples, dwell=dwell,
                          moving_points=moving_points, target_sigma=target_sigma,
                          east_angle=east_angle, arw=arw, turns=turns, runs=runs))
-    exc = None
-    try:
+    with finished(s):
         results = []
         for i in range(runs):
             results.append(_run_find(s, estimator=estimator, samples=_samples_of(samples, dwell, s.inst),
@@ -81,11 +74,6 @@ def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, setting
         if s.truth:
             out_res["true_azimuth"] = s.truth["true_azimuth"]
         out_res["link"] = _link_summary(s)
-    except BaseException as e:
-        exc = e
-        raise
-    finally:
-        _finish(s, exc)
     if plot is not None:
         from .plots import plot_campaign
         plot_campaign(plot, out_res)
@@ -105,8 +93,7 @@ def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, 
                          east_angle=east_angle, arw=arw, turns=turns, step_angle=step_angle,
                          count=count))
     n = _samples_of(samples, dwell, s.inst)
-    exc = None
-    try:
+    with finished(s):
         first = _run_find(s, estimator=estimator, samples=n, moving_points=moving_points,
                           east_angle=east_angle, progress=progress, target_sigma=target_sigma,
                           turns=turns)
@@ -126,11 +113,6 @@ def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, 
         res = {"steps": xs, "heading_offset_angle": ys, "heading_sigma": sig,
                "step_angle": step_angle, "slope_angle": float(slope),
                "intercept_angle": float(intercept)}
-    except BaseException as e:
-        exc = e
-        raise
-    finally:
-        _finish(s, exc)
     if plot is not None:
         from .plots import plot_sweep
         plot_sweep(plot, res)

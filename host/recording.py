@@ -12,7 +12,7 @@ from .errors import UsageError, FindFailed
 from .samples import calibrate_k
 from .session import Instrument, open_session
 from .dwell import _samples
-from .cleanup import _step, _finish
+from .cleanup import _step, finished
 from .replay import _clock_of
 
 _TWO_PI = 2 * math.pi
@@ -27,8 +27,7 @@ def record(*, duration, angle=None, out, device=None, sim=False, preset=None, se
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude if latitude is not None else 0.0, out=out, command="record",
                      config=lambda inst: {"options": {"duration": duration, "angle": angle}})
-    exc = None
-    try:
+    with finished(s):
         b = s.board
         b.configure(bias_turns=s.inst.turns, bias_cpr=s.inst.bias_cpr, mark_pos=0)
         b.set_platform_profile(s.inst.profile())
@@ -46,11 +45,6 @@ def record(*, duration, angle=None, out, device=None, sim=False, preset=None, se
         b.bias_stop()
         res = {"records": int(sum(len(p) for p in s.parts)), "file": os.fspath(out),
                "duration": float(duration)}
-    except BaseException as e:
-        exc = e
-        raise
-    finally:
-        _finish(s, exc)
     if plot is not None:
         from .plots import plot_record
         plot_record(plot, _input_rate(s.records(), s.inst, s.clock_hz))

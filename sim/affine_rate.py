@@ -10,6 +10,8 @@ correct across reversals (where the value is not monotonic, each monotone span i
 own).
 """
 
+import abc
+
 __all__ = ["affine_value", "first_boundary", "Crossing", "AffineRate"]
 
 
@@ -76,13 +78,13 @@ class Crossing(tuple):
     value = property(lambda self: self[2])
 
 
-class AffineRate:
-    """Crossing searches over :meth:`segment` (implemented by the subclasses)."""
+class AffineRate(abc.ABC):
+    """Crossing searches over :meth:`segment`, which each trajectory defines."""
 
+    @abc.abstractmethod
     def segment(self, t):
         """``(ta, tb, x0, v0, a)`` of the segment holding the step from tick ``t`` to ``t + 1``
         (``ta <= t < tb``; ``tb`` None when open-ended)."""
-        raise NotImplementedError
 
     def value(self, t):
         ta, _, x0, v0, a = self.segment(t)
