@@ -4,6 +4,10 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 BOARD  ?= ulx3s-25f
+# pytest-xdist: one worker per core; tests that share a bench build or a bitstream stay on one
+# worker (tests/conftest.py). JOBS=0 runs in one process.
+JOBS   ?= auto
+XDIST  := -n $(JOBS) --dist loadgroup
 
 .PHONY: install test test-fast sim bitstream find bench clean
 
@@ -17,15 +21,15 @@ $(STAMP): pyproject.toml
 
 ## every test: unit tests, cocotb benches under Verilator, both bitstreams as synthesis tests
 test: install
-	$(PY) -m pytest
+	$(PY) -m pytest $(XDIST)
 
 ## the edit loop: every test but the cocotb benches, the bitstreams and the slow studies
 test-fast: install
-	$(PY) -m pytest -m "not synthesis and not cocotb and not slow"
+	$(PY) -m pytest $(XDIST) -m "not synthesis and not cocotb and not slow"
 
 ## only the cocotb testbenches
 sim: install
-	$(PY) -m pytest -m cocotb
+	$(PY) -m pytest $(XDIST) -m cocotb
 
 ## one bitstream and its report: make bitstream BOARD=ulx3s-25f | icehx8k-evn [VARIANT=instrument]
 VARIANT ?= bringup
