@@ -9,17 +9,21 @@ disturbed. One run: a Verilator build (about 1-2 min the first time) and about 2
 simulation on a loaded 2-core machine.
 """
 
+import json
 import math
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 __all__ = ["run"]
 
-_HDL_TESTS = Path(__file__).resolve().parent.parent / "tests" / "hdl"
+#: The test's machinery, run as a script (its folder is then the script's import path).
+_CHECK = Path(__file__).resolve().parent.parent / "tests" / "hdl" / "find_rtl_check.py"
 
 
 def run(*, coarse=True, estimator="moving"):
-    """One gateware-in-the-loop find. Returns (SI: rad, s)::
+    """One gateware-in-the-loop find, in a process of its own. Returns (SI: rad, s)::
 
         {"ok", "failure", "azimuth", "truth", "error", "sigma", "sigma_host",
          "coarse", "coarse_azimuth", "records_compared", "records_host", "mismatches",
@@ -31,24 +35,15 @@ def run(*, coarse=True, estimator="moving"):
     within 4 sigma and every record matched the model's; ``error`` is the azimuth's error
     (wrapped to +-pi); ``failure`` is the host's traceback when its find failed (the figures
     are then None)."""
-    if str(_HDL_TESTS) not in sys.path:
-        sys.path.insert(0, str(_HDL_TESTS))
-    from find_rtl_check import run_bench, compare, summary
-    import find_rtl_params as P
-
-    log = run_bench(coarse=coarse, estimator=estimator, name="find_rtl_bench")
-    if log["host"]["error"] is not None:
-        keys = ("azimuth", "error", "sigma", "sigma_host", "coarse_azimuth",
-                "records_compared", "records_host", "mismatches", "model_s", "find_duration")
-        sim_s = log["ticks"] / P.CLOCK_HZ
-        return {"ok": False, "failure": log["host"]["error"], **{k: None for k in keys},
-                "truth": P.TRUE_AZIMUTH,
-                "coarse": coarse, "estimator": estimator, "sim_s": sim_s,
-                "wall_s": log["wall_s"], "sim_s_per_wall_s": sim_s / log["wall_s"],
-                "cycles_per_wall_s": log["ticks"] / log["wall_s"], "build_s": log.get("build_s")}
-    s = summary(log, compare(log))
-    ok = abs(s["error"]) < 4 * s["sigma"] and s["mismatches"] == 0
-    return {"ok": bool(ok), "failure": None, "estimator": estimator, **s}
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "rtl_find.json"
+        argv = [sys.executable, str(_CHECK), "--out", str(out), "--estimator", estimator]
+        proc = subprocess.run(argv + ([] if coarse else ["--no-coarse"]),
+                              capture_output=True, text=True)
+        if proc.returncode != 0 or not out.exists():
+            raise RuntimeError(f"the gateware-in-the-loop find did not run (exit "
+                               f"{proc.returncode}):\n{proc.stderr[-4000:]}")
+        return json.loads(out.read_text())
 
 
 if __name__ == "__main__":

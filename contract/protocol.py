@@ -16,7 +16,8 @@ import struct
 
 __all__ = ["PROTOCOL_VERSION", "FLAG", "ESC", "ESC_XOR", "MAX_BURST", "MAX_CONTENT", "MIN_CONTENT",
            "FrameType", "ErrorCode", "crc16", "stuff", "Deframer", "encode_frame", "decode_content",
-           "Frame", "ProtocolError", "read_command", "write_command", "stream_command"]
+           "Frame", "ProtocolError", "read_command", "write_command", "stream_command",
+           "SIM_BUSY", "SIM_BUSY_LINE"]
 
 #: Version of this protocol; in every frame and in the PROTOCOL_VERSION register.
 PROTOCOL_VERSION = 1
@@ -29,6 +30,10 @@ MAX_BURST = 32
 MAX_CONTENT = 3 + 3 + 4 * MAX_BURST + 2
 #: Shortest frame content (header and CRC, no body), bytes.
 MIN_CONTENT = 5
+#: What ``nf-host sim-board`` sends a connection it will not serve (one client at a time) before
+#: closing it: ASCII without FLAG (0x7E) or ESC (0x7D), so no frame and no part of one.
+SIM_BUSY = b"NF-SIM-BOARD BUSY"
+SIM_BUSY_LINE = SIM_BUSY + b": serving another client\r\n"
 
 
 class FrameType(enum.IntEnum):

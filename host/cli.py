@@ -2,7 +2,8 @@
 
 Parses and checks the arguments up front (:mod:`host.cli_args`, :mod:`host.cli_parser`,
 :mod:`host.cli_validate`), converts them to SI and calls the procedure of the subcommand
-(``host.procedures.<name>``, ``sim.server.serve`` for ``sim-board``; :mod:`host.cli_dispatch`),
+(``host.procedures.<name>``, ``host.device_commands.sim_board`` for ``sim-board``;
+:mod:`host.cli_dispatch`),
 imported only when that subcommand runs. Prints the result for people or as JSON
 (:mod:`host.output`). Exit status:
 0 on success, ``NfError.exit_code`` for the host's errors, 2 for a bad command line, 130 after

@@ -1,5 +1,6 @@
 """From parsed arguments to the subcommand's procedure: which function runs it
-(``host.procedures.<name>``, ``sim.server.serve`` for ``sim-board``, imported only when it runs)
+(``host.procedures.<name>``, ``host.device_commands.sim_board`` for ``sim-board``, imported only
+when it runs)
 and its keyword arguments in SI (``docs/cli.md``).
 """
 
@@ -69,7 +70,9 @@ def _kwargs(args, progress):
                 "flash": args.flash, **common}
     if c == "sim-board" and args.listen is not None:
         from sim.server import parse_listen
-        args.host, args.port = parse_listen(args.listen)
+        from .device_commands import serve_errors
+        with serve_errors():
+            args.host, args.port = parse_listen(args.listen)
     if c == "sim-board":
         def ready(url):
             if args.json:
@@ -86,4 +89,4 @@ _TARGETS = {"find": ("host.procedures", "find"), "campaign": ("host.procedures",
             "sweep": ("host.procedures", "sweep"), "record": ("host.procedures", "record"),
             "replay": ("host.procedures", "replay"), "allan": ("host.procedures", "allan"),
             "status": ("host.procedures", "status"), "load": ("host.procedures", "load"),
-            "sim-board": ("sim.server", "serve")}
+            "sim-board": ("host.device_commands", "sim_board")}

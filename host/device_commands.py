@@ -1,8 +1,10 @@
-"""The subcommands that look at or program the board rather than measure: ``status`` (its
-identification and live state, every register with ``--registers``) and ``load`` (a bitstream
-programmed with openFPGALoader, then the board's BUILD_HASH checked).
+"""The subcommands that look at, program or serve a board rather than measure: ``status`` (its
+identification and live state, every register with ``--registers``), ``load`` (a bitstream
+programmed with openFPGALoader, then the board's BUILD_HASH checked) and ``sim-board`` (the twin
+served on a loopback TCP port, :mod:`sim.server`).
 """
 
+import contextlib
 import os
 
 from contract.registers import REGISTERS
@@ -76,3 +78,21 @@ def load(*, bitstream, board, variant="instrument", flash=False, plot=None, prog
         return {"loaded": os.fspath(bitstream), "build_hash": f"{b.info.build_hash:016x}"}
     finally:
         b.close()
+
+
+@contextlib.contextmanager
+def serve_errors():
+    """:class:`sim.server.ServeError` (a listen address that is not loopback, a preset the twin
+    cannot be built from) as the host's UsageError (exit code 2)."""
+    from sim.server import ServeError
+    try:
+        yield
+    except ServeError as exc:
+        raise UsageError(str(exc), hint=exc.hint) from None
+
+
+def sim_board(**options):
+    """``nf-host sim-board``: :func:`sim.server.serve` with ``options``, until interrupted."""
+    import sim.server
+    with serve_errors():
+        return sim.server.serve(**options)

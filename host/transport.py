@@ -16,6 +16,7 @@ Without a URL the board is found by enumerating FTDI bridges through pyftdi
 import errno
 
 from contract.params import BAUD
+from contract.protocol import SIM_BUSY, SIM_BUSY_LINE
 from .errors import NfError, NoBoard, PermissionDenied, LinkLost, UsageError
 
 __all__ = ["Transport", "DeviceTransport", "SerialTransport", "open_transport",
@@ -32,10 +33,6 @@ FTDI_BRIDGES = (
     (0x0403, 0x6010, 2, "2232h", "iCE40HX8K-B-EVN (FT2232H channel B)"),
 )
 
-#: What ``nf-host sim-board`` sends a connection it will not serve (one client at a time) before
-#: closing it: ASCII without FLAG (0x7E) or ESC (0x7D), so no frame and no part of one.
-SIM_BUSY = b"NF-SIM-BOARD BUSY"
-SIM_BUSY_LINE = SIM_BUSY + b": serving another client\r\n"
 
 _ACCESS_ERRNOS = (errno.EACCES, errno.EPERM)
 _MISSING_ERRNOS = (errno.ENOENT, errno.ENODEV, errno.ENXIO, errno.ECONNREFUSED, errno.EHOSTUNREACH)

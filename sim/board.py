@@ -208,8 +208,3 @@ class SimBoard:
             if reg.access.value == "rw" and reg.name != "STREAM_CTRL":
                 self.model.configure(reg.name, self.regfile[reg.name])
 
-
-def board_from_options(**options):
-    """The simulated board of ``nf-host sim-board`` options (see :func:`sim.twin.board_from_options`)."""
-    from .twin import board_from_options as build
-    return build(**options)

@@ -2,11 +2,12 @@
 127.0.0.1:PORT`` serves the board model so that the host opens it as ``socket://127.0.0.1:PORT``.
 
 Loopback only (127.0.0.0/8 and ::1; ``localhost`` means 127.0.0.1): the board model is a test
-fixture with no authentication, so any other address is refused with :class:`host.errors.
-UsageError`. Bytes are passed through unchanged, nothing is evaluated or unpickled.
+fixture with no authentication, so any other address is refused with :class:`ServeError`
+(``nf-host sim-board``: a usage error, exit 2). Bytes are passed through unchanged, nothing is
+evaluated or unpickled.
 
 One client at a time: a connection made while a client is served is answered
-:data:`host.transport.SIM_BUSY_LINE` as soon as it sends its first bytes (the host's first
+:data:`contract.protocol.SIM_BUSY_LINE` as soon as it sends its first bytes (the host's first
 command) and closed; the host's ``socket://`` transport turns the line into
 :class:`host.errors.NoBoard` (exit 3). The client being served is not disturbed.
 Each client gets a board of its own, fresh from ``device_factory()`` (same preset, seed and
@@ -27,12 +28,11 @@ import socket
 import threading
 import time
 
-from host.errors import UsageError
-from host.transport import SIM_BUSY_LINE
+from contract.protocol import SIM_BUSY_LINE
 
 _log = logging.getLogger("sim.server")
 
-__all__ = ["serve", "BoardServer", "check_loopback", "parse_listen"]
+__all__ = ["serve", "BoardServer", "check_loopback", "parse_listen", "ServeError"]
 
 #: Bytes asked of the device per read, and received from the client per recv.
 CHUNK = 4096
@@ -42,16 +42,25 @@ CHUNK = 4096
 BUSY_LINGER = 2.0
 
 
+class ServeError(ValueError):
+    """The board cannot be served as asked (an address, a preset): ``nf-host sim-board`` reports
+    it as a usage error (exit code 2) with ``hint``."""
+
+    def __init__(self, message, *, hint=None):
+        super().__init__(message)
+        self.hint = hint
+
+
 def check_loopback(host):
-    """The address to bind for ``host`` if it is a loopback address, else UsageError."""
+    """The address to bind for ``host`` if it is a loopback address, else ServeError."""
     name = "127.0.0.1" if host in ("localhost", "") else host.strip("[]")
     try:
         addr = ipaddress.ip_address(name)
     except ValueError:
-        raise UsageError(f"the simulated board listens on a loopback address only "
+        raise ServeError(f"the simulated board listens on a loopback address only "
                          f"(127.0.0.0/8 or ::1), not {host!r}") from None
     if not addr.is_loopback or (addr.version == 6 and addr.ipv4_mapped is not None):
-        raise UsageError(f"refusing to serve the simulated board on {host}: it has no "
+        raise ServeError(f"refusing to serve the simulated board on {host}: it has no "
                          "authentication, so only loopback addresses (127.0.0.0/8, ::1) are allowed",
                          hint="use --listen 127.0.0.1:PORT and, for a remote host, an SSH tunnel")
     return str(addr)
@@ -67,7 +76,7 @@ def parse_listen(text):
     else:
         host, _, port = text.rpartition(":")
     if not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise UsageError(f"--listen wants HOST:PORT, not {text!r}")
+        raise ServeError(f"--listen wants HOST:PORT, not {text!r}")
     return check_loopback(host), int(port)
 
 
@@ -241,11 +250,11 @@ def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready
     """Serve ``device_factory()``'s device on ``host:port`` (loopback only) until interrupted.
     ``on_ready(url)`` (or ``ready(url)``) is called once listening, e.g. to print the URL.
 
-    Without a ``device_factory`` the device is ``sim.board.board_from_options(**board_options)``
+    Without a ``device_factory`` the device is ``sim.twin.board_from_options(**board_options)``
     (the twin's board built from the CLI's preset, seed, settings, latitude, heading options);
     ``progress`` is accepted for the CLI's calling convention and not used."""
     if device_factory is None:
-        from sim.board import board_from_options
+        from sim.twin import board_from_options
 
         def device_factory():
             return board_from_options(**board_options)
@@ -256,7 +265,7 @@ def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready
         server.device = device_factory()
     except (ValueError, OverflowError) as exc:          # a preset the twin cannot be built from
         server.sock.close()
-        raise UsageError(f"the twin cannot be built from this preset: {exc}",
+        raise ServeError(f"the twin cannot be built from this preset: {exc}",
                          hint="check the --preset and --set values (docs/presets.md)") from None
     for callback in (on_ready, ready):
         if callback is not None:

@@ -220,7 +220,8 @@ def test_sim_board(monkeypatch, capsys):
         calls.append(kwargs)
         kwargs["ready"]("socket://127.0.0.1:4321")
     calls = []
-    monkeypatch.setitem(sys.modules, "sim.server", types.SimpleNamespace(serve=serve))
+    import sim.server
+    monkeypatch.setattr(sim.server, "serve", serve)
     assert main(["sim-board", "--seed", "3", "--latitude", "28.2", "--heading", "47.25",
                  "--set", "rlg.bias=0.01"]) == 0
     kw = calls[0]

@@ -20,3 +20,30 @@ def test_every_host_module_is_on_the_page():
     absent = sorted(f"host/{p.name}" for p in (ROOT / "host").glob("*.py")
                     if p.name not in skip and f"`host/{p.name}`" not in PAGE)
     assert not absent, absent
+
+
+def _imports_of(path):
+    """The top-level package of every module that ``path`` imports (absolute imports only; a
+    relative import stays inside its own package)."""
+    import ast
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module.split(".")[0])
+    return out
+
+
+def test_imports_run_one_way():
+    """contract imports nothing of ours, hdl only contract, sim only contract (and itself): the
+    page's table, checked on every import statement, lazy ones inside functions included."""
+    ours = {"contract", "hdl", "host", "sim", "bench", "tests"}
+    allowed = {"contract": set(), "hdl": {"contract"}, "sim": {"contract"}}
+    wrong = []
+    for package, may in allowed.items():
+        for path in sorted((ROOT / package).rglob("*.py")):
+            bad = (_imports_of(path) & ours) - may - {package}
+            if bad:
+                wrong.append((str(path.relative_to(ROOT)), sorted(bad)))
+    assert not wrong, wrong

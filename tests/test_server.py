@@ -9,9 +9,9 @@ import pytest
 from contract.protocol import encode_frame, FrameType
 from contract.registers import MAGIC
 from host.board import open_board
-from host.errors import UsageError, LinkLost
+from host.errors import LinkLost
 from sim.doubles.fake_board import FakeBoard
-from sim.server import BoardServer, check_loopback, parse_listen
+from sim.server import BoardServer, ServeError, check_loopback, parse_listen
 
 
 @pytest.fixture
@@ -37,13 +37,13 @@ def test_loopback_addresses_are_accepted(host, bound):
 @pytest.mark.parametrize("host", ["0.0.0.0", "192.168.1.20", "10.0.0.1", "128.0.0.1", "::",
                                   "::ffff:127.0.0.1", "fe80::1", "example.com", "*"])
 def test_other_addresses_are_refused(host):
-    with pytest.raises(UsageError) as exc:
+    with pytest.raises(ServeError) as exc:
         check_loopback(host)
-    assert exc.value.exit_code == 2
+    assert "loopback" in str(exc.value)
 
 
 def test_server_refuses_to_bind_outside_loopback():
-    with pytest.raises(UsageError, match="loopback"):
+    with pytest.raises(ServeError, match="loopback"):
         BoardServer(FakeBoard, "0.0.0.0", 0)
 
 
@@ -52,7 +52,7 @@ def test_parse_listen():
     assert parse_listen("[::1]:80") == ("::1", 80)
     assert parse_listen("7000") == ("127.0.0.1", 7000)
     for bad in ("0.0.0.0:7000", "127.0.0.1:x", "127.0.0.1:70000", "host"):
-        with pytest.raises(UsageError):
+        with pytest.raises(ServeError):
             parse_listen(bad)
 
 

@@ -1,6 +1,7 @@
 """Run the gateware-in-the-loop find (tb_find_rtl.py) and check it: the board model's replay of
 the logged inputs, the record comparison, and the azimuth's reference sigma. Shared by
-test_find_rtl.py and bench/rtl_find.py.
+test_find_rtl.py and, run as a script (``python tests/hdl/find_rtl_check.py --out FILE``: one
+find's figures as JSON, :func:`bench_run`), by bench/rtl_find.py.
 
 Reference sigma (eqs. 6-7, independent of the host's estimators): at each fine position the
 rate error of an average over a dwell of ``t`` seconds is
@@ -31,7 +32,7 @@ from runner import Bench, cocotb_tests
 from twin_top import TwinTop
 import find_rtl_params as P
 
-__all__ = ["run_bench", "replay", "compare", "reference_sigma", "summary"]
+__all__ = ["run_bench", "replay", "compare", "reference_sigma", "summary", "bench_run"]
 
 
 def run_bench(*, coarse=True, estimator="moving", name="find_rtl"):
@@ -154,3 +155,35 @@ def summary(log, cmp=None):
         "cycles_per_wall_s": log["ticks"] / log["wall_s"], "build_s": log.get("build_s"),
         "model_s": cmp["model_s"], "find_duration": res.get("find_duration"),
     }
+
+
+def bench_run(*, coarse=True, estimator="moving", name="find_rtl_bench"):
+    """One gateware-in-the-loop find for the bench (:func:`bench.rtl_find.run` documents the
+    keys): ``ok`` when the host's find finished, the error is within 4 sigma and every record
+    matched the model's; ``failure`` is the host's traceback when its find failed (the figures
+    are then None)."""
+    log = run_bench(coarse=coarse, estimator=estimator, name=name)
+    if log["host"]["error"] is not None:
+        keys = ("azimuth", "error", "sigma", "sigma_host", "coarse_azimuth",
+                "records_compared", "records_host", "mismatches", "model_s", "find_duration")
+        sim_s = log["ticks"] / P.CLOCK_HZ
+        return {"ok": False, "failure": log["host"]["error"], **{k: None for k in keys},
+                "truth": P.TRUE_AZIMUTH,
+                "coarse": coarse, "estimator": estimator, "sim_s": sim_s,
+                "wall_s": log["wall_s"], "sim_s_per_wall_s": sim_s / log["wall_s"],
+                "cycles_per_wall_s": log["ticks"] / log["wall_s"], "build_s": log.get("build_s")}
+    s = summary(log, compare(log))
+    ok = abs(s["error"]) < 4 * s["sigma"] and s["mismatches"] == 0
+    return {"ok": bool(ok), "failure": None, "estimator": estimator, **s}
+
+
+if __name__ == "__main__":
+    import argparse
+    parser = argparse.ArgumentParser(description="one gateware-in-the-loop find, as JSON")
+    parser.add_argument("--out", required=True, help="the JSON file to write")
+    parser.add_argument("--no-coarse", action="store_true", help="skip the coarse find")
+    parser.add_argument("--estimator", default="moving")
+    args = parser.parse_args()
+    result = bench_run(coarse=not args.no_coarse, estimator=args.estimator)
+    with open(args.out, "w") as f:
+        json.dump(result, f)
