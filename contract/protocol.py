@@ -17,7 +17,7 @@ import struct
 __all__ = ["PROTOCOL_VERSION", "FLAG", "ESC", "ESC_XOR", "MAX_BURST", "MAX_CONTENT", "MIN_CONTENT",
            "FrameType", "ErrorCode", "crc16", "stuff", "Deframer", "encode_frame", "decode_content",
            "Frame", "ProtocolError", "read_command", "write_command", "stream_command",
-           "SIM_BUSY", "SIM_BUSY_LINE"]
+           "SIM_BUSY", "SIM_BUSY_LINE", "CRC_ALGORITHM"]
 
 #: Version of this protocol; in every frame and in the PROTOCOL_VERSION register.
 PROTOCOL_VERSION = 1
@@ -62,12 +62,20 @@ class ProtocolError(Exception):
     """A byte sequence that is not a valid frame content."""
 
 
-def crc16(data, crc=0xFFFF):
-    """CRC-16/CCITT-FALSE of ``data`` (poly 0x1021, no reflection), continuing from ``crc``."""
+#: The frame CRC, CRC-16/CCITT-FALSE, in the keywords of ``amaranth.lib.crc.Algorithm`` (the
+#: gateware builds its CRC from them; :func:`crc16` is the same algorithm in software).
+CRC_ALGORITHM = {"crc_width": 16, "polynomial": 0x1021, "initial_crc": 0xFFFF,
+                 "reflect_input": False, "reflect_output": False, "xor_output": 0x0000}
+
+
+def crc16(data, crc=CRC_ALGORITHM["initial_crc"]):
+    """CRC-16/CCITT-FALSE of ``data`` (:data:`CRC_ALGORITHM`: poly 0x1021, no reflection, no
+    final XOR), continuing from ``crc``."""
+    poly = CRC_ALGORITHM["polynomial"]
     for byte in data:
         crc ^= byte << 8
         for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
+            crc = ((crc << 1) ^ poly) if crc & 0x8000 else (crc << 1)
             crc &= 0xFFFF
     return crc
 

@@ -1,13 +1,18 @@
 """Frame layer of the link in gateware: byte stuffing, CRC, frame boundaries (see
-contract.protocol)."""
+contract.protocol). The CRC is ``amaranth.lib.crc``'s, of the contract's algorithm
+(:data:`contract.protocol.CRC_ALGORITHM`), one byte per cycle."""
 
-from amaranth import Module, Signal, Cat, Const, Mux
-from amaranth.lib import wiring, stream, data
+from amaranth import Module, Signal, Mux
+from amaranth.lib import wiring, stream, data, crc
 from amaranth.lib.wiring import In, Out
 
-from contract.protocol import FLAG, ESC, ESC_XOR, MIN_CONTENT, MAX_CONTENT
+from contract.protocol import FLAG, ESC, ESC_XOR, MIN_CONTENT, MAX_CONTENT, CRC_ALGORITHM
 
-__all__ = ["crc16_step", "CONTENT_LAYOUT", "Deframer", "Framer", "BUFFER_DEPTH"]
+__all__ = ["CRC_PARAMETERS", "CONTENT_LAYOUT", "Deframer", "Framer", "BUFFER_DEPTH"]
+
+#: The frame CRC over bytes (CRC-16/CCITT-FALSE): a good frame's content, its CRC included,
+#: leaves the residue (0) in the register, ``match_detected``.
+CRC_PARAMETERS = crc.Algorithm(**CRC_ALGORITHM)(data_width=8)
 
 #: A content byte on its way to the framer; ``last`` marks the frame's last content byte
 #: (the framer appends the CRC after it).
@@ -15,15 +20,6 @@ CONTENT_LAYOUT = data.StructLayout({"data": 8, "last": 1})
 #: Bytes the receive buffer holds (a frame content longer than MAX_CONTENT is dropped anyway).
 BUFFER_DEPTH = 256
 assert MAX_CONTENT <= BUFFER_DEPTH
-
-
-def crc16_step(crc, byte):
-    """CRC-16/CCITT-FALSE of ``crc`` after one more ``byte`` (a combinational expression)."""
-    c = crc
-    for i in range(8):
-        bit = byte[7 - i] ^ c[15]
-        c = Cat(Const(0, 1), c[:15]) ^ Mux(bit, Const(0x1021, 16), Const(0, 16))
-    return c
 
 
 class Deframer(wiring.Component):
@@ -66,7 +62,7 @@ class Deframer(wiring.Component):
         length = Signal(9)
         escaped = Signal()
         bad = Signal()          # bad escape or overflow seen in this frame
-        crc = Signal(16, init=0xFFFF)
+        m.submodules.crc = fcs = CRC_PARAMETERS.create()    # of the frame's content so far
         byte = Signal(8)
 
         m.d.comb += [self.rx.ready.eq(1), byte.eq(Mux(escaped, self.rx.payload ^ ESC_XOR, self.rx.payload))]
@@ -94,12 +90,13 @@ class Deframer(wiring.Component):
 
         with m.If(self.rx.valid):
             with m.If(self.rx.payload == FLAG):
-                m.d.sync += [length.eq(0), escaped.eq(0), bad.eq(0), crc.eq(0xFFFF),
+                m.d.comb += fcs.start.eq(1)
+                m.d.sync += [length.eq(0), escaped.eq(0), bad.eq(0),
                              end.eq(1), end_len.eq(length),
                              end_idle.eq((length == 0) & ~bad & ~escaped),
                              end_framing.eq(bad | escaped | (length < MIN_CONTENT)
                                             | (length > MAX_CONTENT)),
-                             end_crc.eq(crc != 0)]
+                             end_crc.eq(~fcs.match_detected)]
             with m.Elif(~escaped & (self.rx.payload == ESC)):
                 m.d.sync += escaped.eq(1)
             with m.Else():
@@ -109,7 +106,8 @@ class Deframer(wiring.Component):
                 with m.If(length > MAX_CONTENT):
                     m.d.sync += bad.eq(1)
                 with m.Else():
-                    m.d.sync += [length.eq(length + 1), crc.eq(crc16_step(crc, byte))]
+                    m.d.sync += length.eq(length + 1)
+                    m.d.comb += [fcs.valid.eq(1), fcs.data.eq(byte)]
                     with m.If(~self.hold):
                         m.d.sync += [self.buf_addr.eq(length), self.buf_data.eq(byte),
                                      self.buf_en.eq(1)]
@@ -132,7 +130,7 @@ class Framer(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        crc = Signal(16, init=0xFFFF)
+        m.submodules.crc = fcs = CRC_PARAMETERS.create()    # of the content sent so far
         esc_sent = Signal()
         cur = Signal(8)           # byte to send in this state (before stuffing)
         need_esc = Signal()       # ... which is a flag or an escape
@@ -160,7 +158,7 @@ class Framer(wiring.Component):
                 with m.If(self.content.valid):
                     m.d.comb += [self.tx.valid.eq(1), self.tx.payload.eq(FLAG)]
                     with m.If(self.tx.ready):
-                        m.d.sync += crc.eq(0xFFFF)
+                        m.d.comb += fcs.start.eq(1)
                         m.next = "DATA"
             with m.State("DATA"):
                 m.d.comb += cur.eq(held_data)
@@ -172,15 +170,16 @@ class Framer(wiring.Component):
                                  held_last.eq(self.content.payload.last)]
                 with m.Else():
                     def done():
-                        m.d.sync += [held.eq(0), crc.eq(crc16_step(crc, cur))]
+                        m.d.sync += held.eq(0)
+                        m.d.comb += [fcs.valid.eq(1), fcs.data.eq(cur)]
                         with m.If(held_last):
                             m.next = "CRC_HI"
                     send_stuffed(done)
             with m.State("CRC_HI"):
-                m.d.comb += cur.eq(crc[8:])
+                m.d.comb += cur.eq(fcs.crc[8:])
                 send_stuffed(lambda: setattr(m, "next", "CRC_LO"))
             with m.State("CRC_LO"):
-                m.d.comb += cur.eq(crc[:8])
+                m.d.comb += cur.eq(fcs.crc[:8])
                 send_stuffed(lambda: setattr(m, "next", "CLOSE"))
             with m.State("CLOSE"):
                 m.d.comb += [self.tx.valid.eq(1), self.tx.payload.eq(FLAG)]

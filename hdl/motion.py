@@ -137,8 +137,8 @@ class PlatformMotion(wiring.Component):
         A move is in progress (ACCEL .. SETTLING).
     settled : Out(1)
         The last move reached DONE; cleared by ``go`` and by a fault.
-    state : Out(3)
-        :class:`contract.states.MotionState`.
+    state : Out(MotionState)
+        :class:`contract.states.MotionState` (3 bits: the enum's shape).
     error : Out(signed(32))
         ``target - position``, counts (wrapping).
     steps_issued : Out(32)
@@ -169,7 +169,7 @@ class PlatformMotion(wiring.Component):
             "go": In(1), "stop": In(1), "clear": In(1),
             "estop": In(1), "drive_fault": In(1),
             "step": Out(1), "dir": Out(1), "enable": Out(1),
-            "moving": Out(1), "settled": Out(1), "state": Out(3),
+            "moving": Out(1), "settled": Out(1), "state": Out(MotionState),
             "error": Out(signed(32)), "steps_issued": Out(32),
             "fault": Out(1), "fault_cause": Out(4),
         })

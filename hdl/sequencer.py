@@ -55,8 +55,9 @@ class BiasSequencer(wiring.Component):
         Levels, already synchronised. Either latches a fault in any state, IDLE included.
     motor_en, motor_dir : Out(1)
         Motor enable; commanded direction (1 = forward), held while the motor is off.
-    state : Out(3)
-        :class:`contract.states.SeqState`.
+    state : Out(SeqState)
+        :class:`contract.states.SeqState` (3 bits: the enum's shape, which Amaranth takes from
+        its values).
     turn : Out(8)
         Mark crossings counted in the commanded direction since the last direction change
         (1 after the turnaround crossing, ``turns`` + 1 triggers the reversal and resets it to 0).
@@ -75,7 +76,7 @@ class BiasSequencer(wiring.Component):
             "turns": In(TURNS_WIDTH), "mark_timeout": In(TIMEOUT_WIDTH),
             "estop": In(1), "drive_fault": In(1),
             "motor_en": Out(1), "motor_dir": Out(1),
-            "state": Out(3), "turn": Out(TURNS_WIDTH),
+            "state": Out(SeqState), "turn": Out(TURNS_WIDTH),
             "fault": Out(1), "fault_cause": Out(3),
             "reversals": Out(REVERSALS_WIDTH, init=reversals_init),
         })

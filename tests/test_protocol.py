@@ -20,6 +20,34 @@ def test_crc16_check_value():
     assert crc16(content + bytes([c >> 8, c & 0xFF])) == 0
 
 
+def test_crc16_is_amaranths_catalogued_algorithm():
+    """The contract's algorithm is amaranth.lib.crc's CRC-16/CCITT-FALSE (the gateware's CRC,
+    hdl.framing), and the host's software CRC agrees with that library's on random content."""
+    from amaranth.lib.crc import Algorithm, catalog
+    from contract.protocol import CRC_ALGORITHM
+    from hdl.framing import CRC_PARAMETERS
+    assert repr(Algorithm(**CRC_ALGORITHM)) == repr(catalog.CRC16_CCITT_FALSE)
+    assert repr(CRC_PARAMETERS.algorithm) == repr(catalog.CRC16_CCITT_FALSE)
+    assert CRC_PARAMETERS.residue() == 0          # a good frame's content leaves 0: crc16(...) == 0
+    rng = random.Random(7)
+    for size in [0, 1, 2, 5, 64, MAX_CONTENT]:
+        data = bytes(rng.randrange(256) for _ in range(size))
+        assert crc16(data) == CRC_PARAMETERS.compute(data), size
+
+
+def test_gateware_state_ports_take_the_contracts_enums():
+    """The sequencer's and the motion controller's ``state`` ports are shaped by the contract's
+    enums (3 bits), so a new state cannot outgrow the port unnoticed."""
+    from amaranth import unsigned
+    from contract.states import SeqState, MotionState
+    from hdl.motion import PlatformMotion
+    from hdl.sequencer import BiasSequencer
+    for component, enum in ((BiasSequencer(), SeqState), (PlatformMotion(), MotionState)):
+        assert component.signature.members["state"].shape is enum
+        assert component.state.shape() == unsigned(3)
+    assert max(SeqState) < 8 and max(MotionState) < 8
+
+
 def test_stuffing_round_trip_with_flag_and_escape_bytes():
     rng = random.Random(0)
     frames = []
