@@ -19,8 +19,8 @@ and likewise for the durations. The host divides: the ordinary average (eq. 9) i
 ``sum_a / 2**FRAC_BITS / sum_d`` counts per tick, the moving average (eq. 11) is
 ``(end_a - start_a) / 2**FRAC_BITS / (end_d - start_d)`` counts per tick.
 
-Widths (exact, no overflow for N <= N_MAX = 511, 32-bit counts, 48-bit k_fixed, 64-bit ticks;
-derived in :func:`_widths`): A signed(49), C and ``sum_a`` signed(58), D and ``sum_d``
+Widths (exact, no overflow for N <= N_MAX = 511, 32-bit counts, 48-bit k_fixed, 64-bit ticks:
+:mod:`hdl.accumulator_widths`): A signed(49), C and ``sum_a`` signed(58), D and ``sum_d``
 unsigned(73), ``start_a``/``end_a`` signed(66), ``start_d``/``end_d`` unsigned(81). The bound of
 the window sums is ``N(N+1)/2`` times the largest ``|A|`` (or ``d``), since ``|C_k| <= k max|A|``.
 The six sums are kept 96 bits wide (sign-extended), as the ACC_* registers show them. The
@@ -60,14 +60,16 @@ How depends on ``registered_operand``:
   memory's read path is flip-flop -> LUT RAM -> operand register.
 """
 
-from amaranth import Module, Signal, Cat, Const, Mux, signed, unsigned
+from amaranth import Module, Signal, Cat, Const, Mux, signed
 from amaranth.lib import data, wiring, memory
 from amaranth.lib.wiring import In, Out
 
-from contract.accumulator import (FRAC_BITS, N_WIDTH, N_MAX, K_WIDTH, SUM_NAMES, SUM_WIDTH, LATENCY,
+from contract.accumulator import (FRAC_BITS, N_WIDTH, K_WIDTH, SUM_NAMES, SUM_WIDTH, LATENCY,
                                   RECORD_FLAG_NAMES, ACC_FLAG_NAMES)
 from contract.params import TIMEBASE_WIDTH, COUNT_WIDTH, PHASE_WIDTH
 from .record import RECORD_LAYOUT
+from .carry_select import two_cycle_carry_select, one_cycle_split_carry
+from .accumulator_widths import WIDTHS
 
 __all__ = ["MovingAverageAccumulator", "ACC_FLAGS_LAYOUT", "WIDTHS"]
 
@@ -81,36 +83,6 @@ assert LATENCY == 1 + 3 * len(_STEPS)
 
 #: ``flags``: one bit per name of :data:`contract.accumulator.ACC_FLAG_NAMES`.
 ACC_FLAGS_LAYOUT = data.StructLayout({name: 1 for name in ACC_FLAG_NAMES})
-
-
-def _shape_for(lo, hi):
-    """Smallest shape holding every integer in ``lo..hi``."""
-    if lo >= 0:
-        return unsigned(max(hi.bit_length(), 1))
-    width = 1
-    while not (-(1 << (width - 1)) <= lo and hi <= (1 << (width - 1)) - 1):
-        width += 1
-    return signed(width)
-
-
-def _widths(n_max=N_MAX):
-    """Shapes of the increment, the cumulative sums and the window sums (see the module doc)."""
-    k_min, k_max = -(1 << (K_WIDTH - 1)), (1 << (K_WIDTH - 1)) - 1
-    r_min, r_max = -(1 << (COUNT_WIDTH - 1)), (1 << (COUNT_WIDTH - 1)) - 1
-    a_min = (r_min << FRAC_BITS) + min(-k_max, k_min)           # s = +1, k max / s = -1, k min
-    a_max = (r_max << FRAC_BITS) + max(-k_min, k_max)
-    d_max = (1 << TIMEBASE_WIDTH) - 1
-    tri = n_max * (n_max + 1) // 2
-    return {"a": _shape_for(a_min, a_max),
-            "c": _shape_for(n_max * a_min, n_max * a_max), "d": _shape_for(0, n_max * d_max),
-            "wa": _shape_for(tri * a_min, tri * a_max), "wd": _shape_for(0, tri * d_max)}
-
-
-#: Shapes: ``a`` the increment A_i, ``c``/``d`` the cumulative sums (= ``sum_a``/``sum_d``),
-#: ``wa``/``wd`` the window sums (``start_a``, ``end_a`` / ``start_d``, ``end_d``).
-WIDTHS = _widths()
-assert max(shape.width for shape in WIDTHS.values()) <= SUM_WIDTH
-assert TIMEBASE_WIDTH + COUNT_WIDTH == SUM_WIDTH
 
 
 class MovingAverageAccumulator(wiring.Component):
@@ -395,49 +367,9 @@ class MovingAverageAccumulator(wiring.Component):
         y, cin, split = y_r, cin_r, split_r
         res = Signal(W)
         if self.registered_operand:
-            # Carry select over two cycles. The add cycle: each lane's sums go straight into
-            # flip-flops, lane 0 with its carry out, lanes 1 and 2 both without and with a
-            # carry-in, so each path there is flip-flop -> one carry chain -> flip-flop. The
-            # write cycle: ``res`` picks each lane by the carry out of the lane below (lane 2
-            # by ``cin`` on the prev step, ``split``), a few LUT levels from flip-flops.
-            # Each sum with a carry-in is one adder, (2x + c) + (2y + c) = 2 (x + y + c): written
-            # as x + y + c, Yosys chains a second adder (an incrementer) behind the first, and
-            # shares x + y between the two lanes of a carry-select pair.
-            def add(p, q, c):
-                return (Cat(c, p) + Cat(c, q))[1:]
-            lanes = [(0, 32), (32, 64), (64, W)]
-            l0_q = Signal(33)                    # lane 0 and its carry out, from the add cycle
-            split_q, cin_q = Signal(), Signal()
-            m.d.sync += [l0_q.eq(add(x[:32], y[:32], cin)), split_q.eq(split), cin_q.eq(cin)]
-            carry = l0_q[32]
-            outs = [l0_q[:32]]
-            for i, (a, b) in enumerate(lanes[1:], 1):
-                width = b - a + (b < W)          # with its carry out, but for the top lane
-                plain = Signal(width, name=f"lane{i}_0_q")
-                plus1 = Signal(width, name=f"lane{i}_1_q")
-                m.d.sync += [plain.eq(x[a:b] + y[a:b]), plus1.eq(add(x[a:b], y[a:b], 1))]
-                c_in = Mux(split_q, cin_q, carry) if a == TIMEBASE_WIDTH else carry
-                picked = Signal(width, name=f"lane{i}")
-                m.d.comb += picked.eq(Mux(c_in, plus1, plain))
-                outs.append(picked[:b - a])
-                carry = picked[-1]
-            m.d.comb += res.eq(Cat(*outs))
+            two_cycle_carry_select(m, res, x, y, cin, split, split_at=TIMEBASE_WIDTH)
         else:
-            # The low lane's carry selects the high lane's sum, worked out both without and with
-            # a carry-in (the longest carry chain is the low lane's 64 bits, not all 96: the
-            # block RAM's output and 96 bits of carry would not fit in a 48 MHz cycle: 44 MHz
-            # routed; 58 MHz so, for about 190 more cells). The high sum with a carry-in is one
-            # adder, (2a + 1) + (2b + 1) = 2 (a + b + 1).
-            def add(p, q, c):
-                return (Cat(c, p) + Cat(c, q))[1:]
-            lo = Signal(TIMEBASE_WIDTH + 1)
-            hi0, hi1 = Signal(COUNT_WIDTH), Signal(COUNT_WIDTH)
-            m.d.comb += [
-                lo.eq(x[:TIMEBASE_WIDTH] + y[:TIMEBASE_WIDTH] + cin),
-                hi0.eq(x[TIMEBASE_WIDTH:] + y[TIMEBASE_WIDTH:]),
-                hi1.eq(add(x[TIMEBASE_WIDTH:], y[TIMEBASE_WIDTH:], 1)),
-                res.eq(Cat(lo[:TIMEBASE_WIDTH], Mux(Mux(split, cin, lo[-1]), hi1, hi0))),
-            ]
+            one_cycle_split_carry(m, res, x, y, cin, split, split_at=TIMEBASE_WIDTH)
 
         if not fast:
             host = self.r_en
