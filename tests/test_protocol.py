@@ -1,4 +1,6 @@
 """The protocol's Python side: CRC, stuffing, the deframer's resynchronisation; the register map."""
+# amaranth: UnusedElaboratable=no
+# (the gateware components below are built for their signatures only, never elaborated)
 
 import random
 from pathlib import Path

@@ -20,7 +20,12 @@ def bench_config():
 
 
 class ClockedTB:
-    """Clock, synchronous reset and the tick <-> simulation-time mapping of one DUT."""
+    """Clock, synchronous reset and the tick <-> simulation-time mapping of one DUT.
+
+    ``clock_impl``: cocotb's clock implementation (None: its default, a Python coroutine per
+    edge; ``"gpi"``: toggled in the simulator interface, no Python per edge, for benches whose
+    own writes all come in the middle of a cycle)."""
+    clock_impl = None
 
     def __init__(self, dut):
         self.dut = dut
@@ -29,7 +34,7 @@ class ClockedTB:
     async def start(self, reset_cycles=4):
         dut = self.dut
         dut.rst.value = 1
-        cocotb.start_soon(Clock(dut.clk, PERIOD_NS, unit="ns").start())
+        Clock(dut.clk, PERIOD_NS, unit="ns", impl=self.clock_impl).start()
         for _ in range(reset_cycles):
             await RisingEdge(dut.clk)
         await FallingEdge(dut.clk)   # middle of cycle 0: the last edge still saw reset

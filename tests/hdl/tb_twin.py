@@ -17,8 +17,7 @@ import struct
 import time
 
 import cocotb
-from cocotb.clock import Clock
-from cocotb.triggers import Timer, FallingEdge, RisingEdge, First, ReadOnly
+from cocotb.triggers import Timer, RisingEdge, First, ReadOnly
 
 from contract.protocol import FrameType, Deframer, read_command, write_command, stream_command
 from contract.record import decode_record
@@ -32,6 +31,7 @@ BIT_NS = P.PARAMS.uart_divisor * PERIOD_NS
 
 class TwinTB(ClockedTB):
     """Board plus emulator, a host on the UART pins, a log of every input's cycle."""
+    clock_impl = "gpi"
 
     def __init__(self, dut):
         super().__init__(dut)
@@ -48,17 +48,9 @@ class TwinTB(ClockedTB):
         return math.ceil((cocotb.utils.get_sim_time("ns") - self.t0_ns) / PERIOD_NS)
 
     async def start(self, reset_cycles=4):
-        """Clock and reset as :meth:`ClockedTB.start`, the clock toggled in the simulator
-        interface (``impl="gpi"``, no Python per edge: the bench's own writes all come in the
-        middle of a cycle)."""
-        dut = self.dut
-        dut.rst.value = 1
-        Clock(dut.clk, PERIOD_NS, unit="ns", impl="gpi").start()
-        for _ in range(reset_cycles):
-            await RisingEdge(dut.clk)
-        await FallingEdge(dut.clk)
-        dut.rst.value = 0
-        self.t0_ns = cocotb.utils.get_sim_time("ns")
+        """Clock and reset as :meth:`ClockedTB.start` (the clock in the simulator interface),
+        then the bench's monitors."""
+        await super().start(reset_cycles)
         cocotb.start_soon(self._uart_monitor())
         cocotb.start_soon(self._watch_commands())
         cocotb.start_soon(self._watch_drive())

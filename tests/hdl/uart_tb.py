@@ -7,11 +7,9 @@ the transmitter's stream driver (:class:`TxSource`), the receiver's observer and
 import random
 
 import cocotb
-from cocotb.clock import Clock
-from cocotb.simtime import get_sim_time
 from cocotb.triggers import RisingEdge, FallingEdge, ReadOnly, Timer
 
-from tb_common import ClockedTB, StreamMonitor, bench_config, PERIOD_NS
+from tb_common import ClockedTB, StreamMonitor, bench_config
 from uart_line import (PERIOD_PS, now_ps, until_ps, Recorder, drive_line, drive_ready,
                        ReceiverModel)
 from uart_params import UART_SEED
@@ -43,6 +41,7 @@ class Lane:
 
 class UartTB(ClockedTB):
     """Clock (simulator-side), reset, and the idle levels of every lane's inputs."""
+    clock_impl = "gpi"
 
     def __init__(self, dut):
         super().__init__(dut)
@@ -54,15 +53,6 @@ class UartTB(ClockedTB):
             lane.tx_payload.value = 0
             lane.rx_ready.value = 1
 
-    async def start(self, reset_cycles=4):
-        dut = self.dut
-        dut.rst.value = 1
-        Clock(dut.clk, PERIOD_NS, unit="ns", impl="gpi").start()
-        for _ in range(reset_cycles):
-            await RisingEdge(dut.clk)
-        await FallingEdge(dut.clk)    # middle of cycle 0
-        dut.rst.value = 0
-        self.t0_ns = get_sim_time("ns")
 
 
 # --- receiver runs -----------------------------------------------------------------------------
