@@ -1,8 +1,8 @@
 """The heading study: whole finds where a user stands, not only at exact east.
 
 Three experiments on fresh twins of the "paper" preset, each find through the host's public
-procedures (:func:`host.procedures.find`, then :func:`host.procedures.replay` of its data file
-for every other estimator on the same dwells):
+API (:func:`host.api.open_twin` and :func:`host.api.find`, the find of ``nf-host find``), then
+:func:`host.procedures.replay` of its data file for every other estimator on the same dwells:
 
 * ``"whole"``: ``nf-host find --sim`` (coarse find included, default time budget) with the
   platform's zero at a random true azimuth over the circle;
@@ -24,9 +24,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from host.api import ESTIMATOR_NAMES, find, open_twin
 from host.coarse import FINE_TURNS
-from host.estimators import ESTIMATORS
-from host.procedures import find, replay
+from host.procedures import replay
 from host.units import ARCSEC, DEG
 from .stats import rms
 
@@ -78,13 +78,14 @@ def run_one(kind, *, seed, azimuth_deg, offset_deg):
         kw["dwell"] = LONG_DWELL
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "find.nfr")
-        res = find(sim=True, seed=seed, settings=settings, out=path, **kw)
+        with open_twin(seed=seed, settings=settings, out=path) as session:
+            res = find(session, **kw)
         out = {"kind": kind, "seed": seed, "true_azimuth": res["true_azimuth"],
                "offset": math.radians(offset_deg) if kind == "offset" else None,
                "find_time": res["find_duration"],
                "sampling_time": float(sum(res["position_duration"])),
                "cycles": res["cycles_per_position"], "estimators": {}}
-        for name in ESTIMATORS:
+        for name in ESTIMATOR_NAMES:
             r = res if name == res["estimator"] else replay(file=path, estimator=name)
             out["estimators"][name] = {"error": _wrap_pi(r["azimuth"] - res["true_azimuth"]),
                                        "sigma": r["azimuth_sigma"]}
@@ -128,7 +129,7 @@ def analyse(results, gyro):
         samp = np.array([r["sampling_time"] for r in rs])
         limit = float(np.sqrt(np.mean([_limit(t, gyro) ** 2 for t in samp]))) / ARCSEC
         per = {}
-        for name in ESTIMATORS:
+        for name in ESTIMATOR_NAMES:
             e = np.array([r["estimators"][name]["error"] for r in rs]) / ARCSEC
             s = np.array([r["estimators"][name]["sigma"] for r in rs]) / ARCSEC
             r_ = rms(e)

@@ -104,9 +104,9 @@ def fine_find_run(seed, *, samples=48, settings=None, offset=0.0):
         truth = s.truth["true_azimuth"]
         p1 = (math.pi / 2 - truth + offset) % _TWO_PI
         b0 = s.board.board_time()
-        _, _, angles = fine_find(s, az0=truth, estimator="moving", samples=samples, p1=p1)
+        fine = fine_find(s, az0=truth, estimator="moving", samples=samples, p1=p1)
         board = s.board.board_time() - b0
-        per, meta = _per_estimator(s, s.last_dwells, angles, truth=truth)
+        per, meta = _per_estimator(s, fine.dwells, fine.angles, truth=truth)
     finally:
         s.board.close()
     return {"seed": int(seed), "samples": int(samples), "settings": dict(settings or {}),
@@ -130,12 +130,12 @@ def sweep_run(seed, *, count, step, start, first=0, samples=48, settings=None):
         b0 = s.board.board_time()
         for i in range(first, first + count):
             off = start + i * step
-            _, _, angles = fine_find(s, az0=truth, estimator="moving", samples=samples,
-                                     p1=p_east + off)
-            per, _ = _per_estimator(s, s.last_dwells, angles, truth=truth)
+            fine = fine_find(s, az0=truth, estimator="moving", samples=samples,
+                             p1=p_east + off)
+            per, _ = _per_estimator(s, fine.dwells, fine.angles, truth=truth)
             xs.append(i)
             ideal.append(off)
-            actual.append(_wrap_pi(truth + angles[0] - math.pi / 2))
+            actual.append(_wrap_pi(truth + fine.angles[0] - math.pi / 2))
             for name in ESTIMATOR_NAMES:
                 ys[name].append(_wrap_pi(per[name]["heading1"] - math.pi / 2))
         board = s.board.board_time() - b0

@@ -14,7 +14,11 @@ The value types, register word coding and status decoding are :mod:`host.board_v
 importable from here too).
 """
 
+from __future__ import annotations
+
 import logging
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +47,7 @@ _R = REGISTERS
 class Board:
     """A board behind a link. Call :meth:`identify` first (``open_board`` does)."""
 
-    def __init__(self, link, *, regs=REGISTERS):
+    def __init__(self, link: Link, *, regs: Any = REGISTERS):
         self.link = link
         self.regs = regs
         self.info = None
@@ -53,14 +57,14 @@ class Board:
         self.last_timebase = None
 
     @property
-    def clock_hz(self):
+    def clock_hz(self) -> int:
         if self.info is None:
             raise NfError("identify() the board first")
         return self.info.clock_hz
 
     # --- registers ---------------------------------------------------------------------------
 
-    def read_reg(self, name):
+    def read_reg(self, name: str) -> int:
         """Value of register ``name`` (sign-extended if it is signed)."""
         reg = self.regs[name]
         if reg.access is Access.CMD:
@@ -80,7 +84,7 @@ class Board:
         if last is not None and now < last:
             raise board_reset(f"its time base went back from {last} to {now} ticks")
 
-    def read_regs(self, names):
+    def read_regs(self, names: Iterable[str]) -> dict[str, int]:
         """``{name: value}`` for several registers, read in as few bursts as possible."""
         regs = sorted((self.regs[n] for n in names), key=lambda r: r.address)
         out = {}
@@ -100,7 +104,7 @@ class Board:
             self._check_timebase(out["TIMEBASE"])
         return out
 
-    def write_reg(self, name, value):
+    def write_reg(self, name: str, value: int) -> None:
         """Write register ``name``; ``rw`` writes are resent on a timeout, ``cmd`` ones are not."""
         reg = self.regs[name]
         if reg.access is Access.RO:
@@ -109,13 +113,13 @@ class Board:
         _log.debug("write %s = %#x", name, value & ((1 << reg.width) - 1))
         self.link.write(reg.address, words, idempotent=reg.access is Access.RW)
 
-    def command(self, bits):
+    def command(self, bits: int) -> None:
         """Pulse the COMMAND bits (:class:`contract.registers.Command`); never resent."""
         self.write_reg("COMMAND", int(Command(bits)))
 
     # --- identification ----------------------------------------------------------------------
 
-    def identify(self, *, expected_build_hash=None):
+    def identify(self, *, expected_build_hash: int | None = None) -> BoardInfo:
         """Read and check the identification registers; returns (and keeps) a :class:`BoardInfo`.
         Raises GatewareMismatch (magic, gateware major version or minor too old, build hash) or
         ProtocolMismatch."""
@@ -148,12 +152,14 @@ class Board:
 
     # --- configuration -----------------------------------------------------------------------
 
-    def ticks(self, seconds):
+    def ticks(self, seconds: float) -> int:
         """Board clock ticks in ``seconds``."""
         return round(seconds * self.clock_hz)
 
-    def configure(self, *, bias_turns=None, bias_mark_timeout=None, bias_cpr=None, mark_pos=None,
-                  acc_n=None, acc_m=None, acc_k=None, platform=None):
+    def configure(self, *, bias_turns: int | None = None, bias_mark_timeout: float | None = None,
+                  bias_cpr: int | None = None, mark_pos: int | None = None,
+                  acc_n: int | None = None, acc_m: int | None = None, acc_k: float | None = None,
+                  platform: PlatformProfile | None = None) -> None:
         """Write the given settings (None = leave as is). ``bias_mark_timeout`` in s (0: never),
         ``acc_k`` in RLG counts per bias-table revolution (float, 16 fractional bits kept),
         ``platform`` a :class:`PlatformProfile`."""
@@ -174,7 +180,7 @@ class Board:
         if platform is not None:
             self.set_platform_profile(platform)
 
-    def set_platform_profile(self, p):
+    def set_platform_profile(self, p: PlatformProfile) -> None:
         """Write a :class:`PlatformProfile` (NCO increments from steps/s with the board clock)."""
         f = self.clock_hz
         self._profile = p
@@ -191,19 +197,19 @@ class Board:
 
     # --- bias table, platform, accumulator ---------------------------------------------------
 
-    def clear_faults(self):
+    def clear_faults(self) -> None:
         """Clear sequencer and motion faults (level causes such as the e-stop persist) and forget
         the FAULT frames received so far."""
         self.command(Command.CLEAR_FAULTS)
         self.link.take_faults()
 
-    def bias_start(self):
+    def bias_start(self) -> None:
         self.command(Command.BIAS_START)
 
-    def bias_stop(self):
+    def bias_stop(self) -> None:
         self.command(Command.BIAS_STOP)
 
-    def move_platform(self, target, *, wait=True, timeout=60.0):
+    def move_platform(self, target: int, *, wait: bool = True, timeout: float = 60.0) -> int | None:
         """Move the platform to encoder position ``target``; with ``wait``, return the settled
         position (faults raise PlatformFault / EStop). ``timeout`` in s of board time."""
         position = self.read_reg("PLAT_COUNT")
@@ -217,13 +223,13 @@ class Board:
             return self.wait_settled(timeout=timeout)
         return None
 
-    def platform_state(self):
+    def platform_state(self) -> dict[str, Any]:
         """Decoded PLAT_STATUS: state, moving, settled, fault, cause bits."""
         s = _R["PLAT_STATUS"].unpack(self.read_reg("PLAT_STATUS"))
         return {"state": MotionState(s["state"]).name, "moving": bool(s["moving"]),
                 "settled": bool(s["settled"]), "fault": bool(s["fault"]), "cause": s["fault_cause"]}
 
-    def wait_settled(self, *, timeout=60.0):
+    def wait_settled(self, *, timeout: float = 60.0) -> int:
         """Wait until the platform has settled; returns PLAT_COUNT."""
         def settled():
             st = self.platform_state()
@@ -236,11 +242,11 @@ class Board:
         self._wait_for(settled, timeout, "the platform to settle", PlatformFault)
         return self.read_reg("PLAT_COUNT")
 
-    def acc_start(self):
+    def acc_start(self) -> None:
         """Start an accumulator dwell at the next mark."""
         self.command(Command.ACC_START)
 
-    def acc_read(self):
+    def acc_read(self) -> AccResult:
         """The accumulator's registers as an :class:`AccResult`."""
         v = self.read_regs(("ACC_STATUS", "ACC_FIRST_SEQ"))
         for name in ("ACC_SUM_A", "ACC_SUM_D", "ACC_START_A", "ACC_END_A", "ACC_START_D",
@@ -253,14 +259,14 @@ class Board:
                          sum_d=v["ACC_SUM_D"], start_a=v["ACC_START_A"], end_a=v["ACC_END_A"],
                          start_d=v["ACC_START_D"], end_d=v["ACC_END_D"])
 
-    def acc_wait(self, *, timeout):
+    def acc_wait(self, *, timeout: float) -> AccResult:
         """Wait (board time, s) until the dwell is done; returns :meth:`acc_read`."""
         acc = _R["ACC_STATUS"]
         self._wait_for(lambda: acc.unpack(self.read_reg("ACC_STATUS"))["done"], timeout,
                        "the accumulator dwell", LinkTimeout)
         return self.acc_read()
 
-    def board_time(self):
+    def board_time(self) -> float:
         """TIMEBASE in s."""
         return self.read_reg("TIMEBASE") / self.clock_hz
 
@@ -275,14 +281,14 @@ class Board:
 
     # --- records and faults ------------------------------------------------------------------
 
-    def stream(self, enable):
+    def stream(self, enable: bool) -> bool:
         """Switch the record stream on or off."""
         self.streaming = self.link.stream(enable)
         if not enable:
             self.last_seq = None
         return self.streaming
 
-    def iter_records(self, *, max_idle=10.0, strict=False):
+    def iter_records(self, *, max_idle: float = 10.0, strict: bool = False) -> Iterator[np.ndarray]:
         """Yield arrays of records (RECORD_DTYPE) as they arrive; FAULT frames raise. If no
         record comes for ``max_idle`` s of board time, LinkTimeout. ``strict``: a sequence gap
         or a ``lost`` flag raises RecordLoss (otherwise they are counted in ``seq_gaps``)."""
@@ -306,7 +312,7 @@ class Board:
                     raise LinkTimeout(f"no records for {max_idle:g} s of board time "
                                       "(is the bias table running?)")
 
-    def collect(self, count, *, max_idle=10.0, strict=False):
+    def collect(self, count: int, *, max_idle: float = 10.0, strict: bool = False) -> np.ndarray:
         """At least ``count`` records (all that arrived), as one array."""
         parts, total = [], 0
         for recs in self.iter_records(max_idle=max_idle, strict=strict):
@@ -333,7 +339,7 @@ class Board:
             raise RecordLoss(f"{gaps} sequence gap(s), {lost} record(s) flagged lost",
                              status=FaultBit.RECORD_LOST)
 
-    def check_faults(self, *, ignore=0):
+    def check_faults(self, *, ignore: int = 0) -> None:
         """Raise the exception for the FAULT frames received (bits in ``ignore`` excepted)."""
         status = 0
         for value in self.link.take_faults():
@@ -344,25 +350,26 @@ class Board:
 
     # --- summary -----------------------------------------------------------------------------
 
-    def status(self):
+    def status(self) -> dict[str, Any]:
         """A summary dict of the board's state (JSON-friendly)."""
         v = {}
         for names in STATUS_READS:
             v.update(self.read_regs(names))
         return status_summary(v, self.info, self.clock_hz, self.link.counters)
 
-    def close(self):
+    def close(self) -> None:
         self.link.close()
 
-    def __enter__(self):
+    def __enter__(self) -> Board:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-def open_board(url=None, *, device=None, expected_build_hash=None, timeout=0.5, retries=2,
-               trace=None):
+def open_board(url: str | None = None, *, device: Any = None,
+               expected_build_hash: int | None = None, timeout: float = 0.5, retries: int = 2,
+               trace: Callable[..., Any] | None = None) -> Board:
     """Open and identify a board: an in-process byte ``device`` (``--sim``), a ``url``, or
     (neither) the first FTDI bridge of a supported board that answers with the right MAGIC.
     Returns an identified :class:`Board`."""

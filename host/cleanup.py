@@ -33,7 +33,9 @@ def finished(session):
 def _finish(session, exc):
     """Clean up after a procedure: on an error or Ctrl-C stop the platform and the bias table;
     save every record received; close the data file (``end`` with the reason); close the
-    board."""
+    board; nothing if the session is closed already (``session.closed``)."""
+    if getattr(session, "closed", False):
+        return
     if isinstance(exc, KeyboardInterrupt):
         interrupt.clear()           # the stop request has arrived: the clean-up may talk
     if isinstance(exc, LinkLost) and not getattr(exc, "_nf_context", False):
@@ -60,6 +62,7 @@ def _finish(session, exc):
                     session.writer.close(reason="error",
                                          summary={"error": f"{type(exc).__name__}: {exc}"})
         finally:
+            session.closed = True
             session.board.close()
 
 

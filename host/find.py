@@ -3,12 +3,16 @@
 turned to east or west, one dwell, a 180° turn, a second dwell; the exact two-position solution
 with the two measured platform angles, :func:`host.solvers.two_position`), and the final solve
 (:func:`_final_solve`: one weighted solve over every position, coarse ones included,
-:func:`host.solvers.joint_solve`). :func:`_run_find` is one whole find on an open session;
-:func:`_find_config` is the find's options for the data file's header.
+:func:`host.solvers.joint_solve`). :func:`_find_and_fine` is one whole find on an open session
+(:func:`_run_find`: its result dict alone); :func:`_find_config` is the find's options for the
+data file's header.
 """
+
+from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING, Any
 
 from contract.registers import REGISTERS
 from .errors import UsageError
@@ -21,21 +25,30 @@ from .noise import residual_stats
 from .cleanup import _step
 from .live_sigma import _LiveSigma
 from .find_result import _result
+from .results import FineFind
+
+if TYPE_CHECKING:
+    from .coarse import CoarseResult
+    from .progress import Progress
+    from .session import Session
 
 _TWO_PI = 2 * math.pi
 
 
-def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=None,
-              p1=None, progress=None, target_sigma=None, coarse=None):
-    """The east-west two-position fine find around the coarse azimuth ``az0``.
+def fine_find(session: Session, *, az0: float, estimator: str = "optimal",
+              samples: int | None = None, moving_points: int | None = None,
+              p1: float | None = None, progress: Progress | None = None,
+              target_sigma: float | None = None, coarse: CoarseResult | None = None) -> FineFind:
+    """The east-west two-position fine find around the coarse azimuth ``az0`` (rad).
 
     ``samples``: full revolutions per position (default the preset's; rounded to whole bias
     cycles for every estimator but the optimal one, :func:`host.dwell.whole_cycles_for`);
     ``target_sigma`` (rad): end a dwell early, where it may end, once the live 1σ of the
-    azimuth (:class:`_LiveSigma`) is at or below it. Sets ``session.last_dwells`` (the two
-    :class:`host.dwell.Dwell`) and ``session.live`` (the live σ). ``coarse``: the
-    coarse find (:class:`host.coarse.CoarseResult`), whose positions the live σ counts. Without
-    ``p1`` the sensitive axis goes first to east or to west, whichever is nearer."""
+    azimuth (:class:`_LiveSigma`) is at or below it. ``coarse``: the coarse find
+    (:class:`host.coarse.CoarseResult`), whose positions the live σ counts. Without ``p1``
+    (rad) the sensitive axis goes first to east or to west, whichever is nearer. Returns the
+    :class:`host.results.FineFind`: the solution, the two rate estimates, platform angles and
+    :class:`host.dwell.Dwell`, and the live σ."""
     inst = session.inst
     n = samples or inst.samples
     if p1 is None:
@@ -69,12 +82,16 @@ def fine_find(session, *, az0, estimator="optimal", samples=None, moving_points=
     ests = [e for e, _ in estimate_dwells(dwells, inst, estimator=estimator,
                                           m=moving_points, clock_hz=session.clock_hz,
                                           labels=["fine position 1", "fine position 2"])]
-    session.last_dwells = dwells
-    session.live = live
     sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
                        latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
                        az0_hint=az0)
-    return sol, ests, angles
+    return FineFind(solution=sol, estimates=ests, angles=angles, dwells=dwells, live=live)
+
+
+def _check_estimator(estimator: str) -> None:
+    """UsageError unless ``estimator`` is one of :data:`host.estimators.ESTIMATORS`."""
+    if estimator not in est.ESTIMATORS:
+        raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
 
 
 def compare_estimators(session, dwells, angles, *, az0, moving_points=None):
@@ -115,8 +132,19 @@ def _final_solve(inst, *, latitude, clock_hz, fine, coarse, estimator, moving_po
     return sol, ests[:2], angles[:2], [s for _, s in pairs[:2]], ests[2:]
 
 
-def _run_find(session, *, estimator, samples, moving_points, east_angle, progress, coarse=True,
-              target_sigma=None, turns=None):
+def _run_find(session, **options):
+    """One whole find on an open session (:func:`_find_and_fine`): the result dict."""
+    return _find_and_fine(session, **options)[0]
+
+
+def _find_and_fine(session: Session, *, estimator: str, samples: int | None,
+                   moving_points: int | None, east_angle: float | None,
+                   progress: Progress | None, coarse: bool = True,
+                   target_sigma: float | None = None,
+                   turns: int | None = None) -> tuple[dict[str, Any], FineFind]:
+    """One whole find on an open session: the bias table at the find's cycle, the coarse find
+    (unless ``east_angle``, rad, says where east is), the fine find and the final solve.
+    Returns the result dict (:func:`host.find_result._result`) and the fine find."""
     b = session.board
     coarse_turns, fine_turns = find_turns(estimator, turns, session.inst.turns)
     session.inst = dataclasses.replace(
@@ -150,19 +178,19 @@ def _run_find(session, *, estimator, samples, moving_points, east_angle, progres
     else:
         p1 = east_angle
         az0 = (math.pi / 2 - east_angle) % _TWO_PI
-    sol, ests, angles = fine_find(session, az0=az0, estimator=estimator, samples=samples,
-                                  moving_points=moving_points, p1=p1, progress=progress,
-                                  target_sigma=target_sigma, coarse=c)
+    fine = fine_find(session, az0=az0, estimator=estimator, samples=samples,
+                     moving_points=moving_points, p1=p1, progress=progress,
+                     target_sigma=target_sigma, coarse=c)
     sol, ests, angles, smps, coarse_ests = _final_solve(
         inst, latitude=session.latitude, clock_hz=session.clock_hz,
-        fine=session.last_dwells, coarse=c.dwells if c is not None else (), estimator=estimator,
+        fine=fine.dwells, coarse=c.dwells if c is not None else (), estimator=estimator,
         moving_points=moving_points, az0=az0)
     res = _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
-                  dwells=session.last_dwells, samples=smps, live=session.live,
+                  dwells=fine.dwells, samples=smps, live=fine.live,
                   coarse_estimates=coarse_ests)
     session.event("result", azimuth=res["azimuth"], azimuth_sigma=res["azimuth_sigma"],
                   find_duration=res["find_duration"])
-    return res
+    return res, fine
 
 
 def _samples_of(samples, dwell, inst):

@@ -1,29 +1,49 @@
 """The subcommands that find north on a board: ``find`` (one find), ``campaign`` (finds in a row
 and their spread) and ``sweep`` (fine finds with the platform stepped across east: linearity).
-Each opens a session, runs :func:`host.find._run_find` and cleans up
-(:func:`host.cleanup.finished`) whatever happens.
+Each opens a session, runs :func:`host.find._run_find` (``find``: :func:`_find_on`, the body of
+:func:`host.api.find`) and cleans up (:func:`host.cleanup.finished`) whatever happens.
 """
+
+from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from .errors import UsageError
-from . import estimators as est
-from .session import open_session
+from .session import Session, open_session
 from .cleanup import _step, finished, _link_summary
-from .find import fine_find, _run_find, _samples_of, _find_config
+from .find import (fine_find, _run_find, _find_and_fine, _samples_of, _find_config,
+                   _check_estimator)
+from .results import FindResult, FineFind
 
 _TWO_PI = 2 * math.pi
 
 
+def _find_on(session: Session, *, estimator: str = "optimal", samples: int | None = None,
+             dwell: float | None = None, moving_points: int | None = None,
+             target_sigma: float | None = None, east_angle: float | None = None,
+             turns: int | None = None) -> tuple[FindResult, FineFind]:
+    """One find on the open ``session`` (:func:`host.api.find`'s options), the bias table
+    stopped after it, the link's counters in its result; the session stays open. Returns the
+    result and the fine find (its live 1σ for the plot)."""
+    _check_estimator(estimator)
+    res, fine = _find_and_fine(session, estimator=estimator,
+                               samples=_samples_of(samples, dwell, session.inst),
+                               moving_points=moving_points, east_angle=east_angle,
+                               progress=session.progress, target_sigma=target_sigma, turns=turns)
+    session.board.bias_stop()
+    res["link"] = _link_summary(session)
+    return FindResult.from_dict(res), fine
+
+
 def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
          estimator="optimal", samples=None, moving_points=None, dwell=None, target_sigma=None,
-         east_angle=None, arw=None, turns=None, out=None, plot=None, progress=None):
-    """One north find; returns the azimuth of the platform zero with its 1σ. ``arw``: a
-    calibrated angle random walk, rad/sqrt(s) (default: measured on the find's dwells)."""
-    if estimator not in est.ESTIMATORS:
-        raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
+         east_angle=None, arw=None, turns=None, out=None, plot=None,
+         progress=None) -> FindResult:
+    """One north find; returns the azimuth of the platform zero with its 1σ (a
+    :class:`host.results.FindResult`). ``arw``: a calibrated angle random walk, rad/sqrt(s)
+    (default: measured on the find's dwells)."""
+    _check_estimator(estimator)
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
                      latitude=latitude, out=out, command="find", progress=progress,
                      arw=arw, config=_find_config(
@@ -31,14 +51,12 @@ def find(*, device=None, sim=False, preset=None, seed=None, settings=None, latit
                          moving_points=moving_points, target_sigma=target_sigma,
                          east_angle=east_angle, arw=arw, turns=turns))
     with finished(s):
-        res = _run_find(s, estimator=estimator, samples=_samples_of(samples, dwell, s.inst),
-                        moving_points=moving_points, east_angle=east_angle, progress=progress,
-                        target_sigma=target_sigma, turns=turns)
-        s.board.bias_stop()
-        res["link"] = _link_summary(s)
+        res, fine = _find_on(s, estimator=estimator, samples=samples, dwell=dwell,
+                             moving_points=moving_points, target_sigma=target_sigma,
+                             east_angle=east_angle, turns=turns)
     if plot is not None:
         from .plots import plot_live_sigma
-        plot_live_sigma(plot, s.live.trace, target=target_sigma, result=res)
+        plot_live_sigma(plot, fine.live.trace, target=target_sigma, result=res)
     return res
 
 
@@ -101,9 +119,9 @@ def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, 
         xs, ys, sig = [], [], []
         for i in range(count):
             _step(progress, i, count, "sweep")
-            sol, ests, angles = fine_find(s, az0=first["azimuth"], estimator=estimator,
-                                          samples=n, moving_points=moving_points,
-                                          p1=p_east + i * step_angle, target_sigma=target_sigma)
+            sol = fine_find(s, az0=first["azimuth"], estimator=estimator, samples=n,
+                            moving_points=moving_points, p1=p_east + i * step_angle,
+                            target_sigma=target_sigma).solution
             xs.append(i)
             ys.append(((sol.headings[0] - math.pi / 2 + math.pi) % _TWO_PI) - math.pi)
             sig.append(sol.sigma_azimuth)

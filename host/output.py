@@ -1,8 +1,9 @@
 """Results for people and for programs: the human report and the ``--json`` document.
 
-Procedures return their results in SI (a dict, dataclass or named tuple; lists and nested results
-allowed). A field's unit is known from its name (``docs/cli.md``), first rule that applies, the
-name split at ``_`` into words, a word matching when it begins with one of the rule's:
+Procedures return their results in SI (a dict or other mapping, dataclass or named tuple; lists
+and nested results allowed). A field's unit is known from its name (``docs/cli.md``), first rule
+that applies, the name split at ``_`` into words, a word matching when it begins with one of the
+rule's:
 
 ========================================  =========  ======================  =========================
 words                                     kind       human                   JSON keys (SI, user units)
@@ -26,6 +27,7 @@ Other fields pass through unchanged (numbers are already SI or dimensionless).
 
 import dataclasses
 import enum
+from collections.abc import Mapping
 import json
 import math
 import numbers
@@ -71,10 +73,12 @@ def field_kind(name):
 
 
 def as_mapping(obj):
-    """``obj`` as a dict of its fields if it is a result (dict, dataclass, named tuple, plain
-    object), else None."""
+    """``obj`` as a dict of its fields if it is a result (dict, read-only mapping such as
+    :class:`host.results.FindResult`, dataclass, named tuple, plain object), else None."""
     if isinstance(obj, dict):
         return obj
+    if isinstance(obj, Mapping):
+        return dict(obj)
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
     if isinstance(obj, tuple) and hasattr(obj, "_asdict"):

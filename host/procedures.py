@@ -3,7 +3,8 @@ allan, load; ``nf-host`` calls them here (``host.procedures.<name>``), and so do
 bench. This module only gathers them; each lives with what it needs:
 
 - :mod:`host.find`: the find algorithm (bias table, coarse find, the east-west fine find, the final
-  weighted solve), :mod:`host.live_sigma` (its live 1σ) and :mod:`host.find_result` (its result);
+  weighted solve), :mod:`host.live_sigma` (its live 1σ), :mod:`host.find_result` (its result) and
+  :mod:`host.results` (the result's types: :class:`FindResult`, :class:`FineFind`);
 - :mod:`host.find_commands`: ``find``, ``campaign``, ``sweep``;
 - :mod:`host.replay`: ``replay`` (a find recomputed from its data file);
 - :mod:`host.recording`: ``record``, ``allan``;
@@ -14,7 +15,9 @@ bench. This module only gathers them; each lives with what it needs:
 Every procedure talks to a board through :class:`host.board.Board`, the same code for the real
 board (``--device URL`` or discovery) and for the twin (``--sim``: the board model in-process).
 Records are written to the data file (``--out``) as they arrive, before anything is computed from
-them. Results are dicts in SI (``host.output`` formats them).
+them. Results are dicts in SI (``host.output`` formats them); a find's is a
+:class:`host.results.FindResult`, its typed fields and a read-only mapping of the same dict.
+Scripts use :mod:`host.api` (open a twin or a board, run a find on it).
 
 A find: the bias table runs throughout, at a short bias cycle (:mod:`host.coarse`); a coarse find
 over two platform positions, then the east-west fine find: the sensitive axis turned to east,
@@ -30,13 +33,14 @@ from .dwell import (MIN_SAMPLES, Dwell, _samples, _apply, _estimate, _cycles,  #
 from .cleanup import _step, _finish, _link_summary, _safe_stop  # noqa: F401
 from .live_sigma import ARCSEC, MIN_SECOND_SHARE, _LiveSigma  # noqa: F401
 from .find_result import _result, _summary, _noise_summary  # noqa: F401
+from .results import FindResult, FineFind  # noqa: F401
 from .find import (fine_find, compare_estimators, _final_solve, _run_find,  # noqa: F401
-                   _samples_of, _find_config)
-from .find_commands import find, campaign, sweep  # noqa: F401
+                   _find_and_fine, _samples_of, _find_config, _check_estimator)
+from .find_commands import find, campaign, sweep, _find_on  # noqa: F401
 from .replay import (replay, _last_find, _replay_live, _clock_of,  # noqa: F401
                      _dwells_from_events)
 from .recording import record, allan, _check_one_angle, _input_rate  # noqa: F401
 from .device_commands import status, load, _loader  # noqa: F401
 
 __all__ = ["Instrument", "find", "campaign", "sweep", "record", "replay", "status", "allan", "load",
-           "Session", "open_session"]
+           "Session", "open_session", "FindResult", "FineFind"]

@@ -7,7 +7,6 @@ import dataclasses
 import math
 
 from .errors import UsageError, FindFailed, DataFileError
-from . import estimators as est
 from .samples import cycle_length
 from .coarse import coarse_result
 from .session import Instrument, Session, _check_latitude
@@ -15,7 +14,7 @@ from .dwell import Dwell, _estimate, whole_cycles_for, _ends_here
 from .noise import residual_stats
 from .live_sigma import _LiveSigma
 from .find_result import _result
-from .find import _final_solve
+from .find import _final_solve, _check_estimator
 
 _TWO_PI = 2 * math.pi
 
@@ -40,8 +39,7 @@ def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=
     live_options = ((header.get("config") or {}).get("options") or {})
     if estimator is None:
         estimator = live_options.get("estimator") or "optimal"
-    if estimator not in est.ESTIMATORS:
-        raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
+    _check_estimator(estimator)
     if moving_points is None:
         moving_points = live_options.get("moving_points")
     elif estimator != "moving":

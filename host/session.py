@@ -1,16 +1,28 @@
 """A board opened for the procedures: what the host knows of the instrument (from the preset), the
-latitude, the data file the records go to as they arrive, and, under ``--sim``, the twin's truth."""
+latitude, the data file the records go to as they arrive, and, under ``--sim``, the twin's truth.
+A session is a context manager: ``with session:`` closes it as the procedures do
+(:func:`host.cleanup.finished`)."""
+
+from __future__ import annotations
 
 import contextvars
 import logging
 import math
+import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .board import open_board, PlatformProfile
 from .errors import UsageError
 from .solvers import MAX_LATITUDE
+
+if TYPE_CHECKING:
+    from .board import Board
+    from .datafile import DataWriter
+    from .progress import Progress
 
 __all__ = ["Instrument", "Session", "open_session", "COMMAND_LINE"]
 
@@ -69,11 +81,13 @@ class Instrument:
 
 
 class Session:
-    """An open board with what the procedures need: instrument description, latitude, the data
-    file, the records received, and (under ``--sim``) the twin's truth."""
+    """An open board with what the procedures need: instrument description, latitude (rad), the
+    data file, the records received, and (under ``--sim``) the twin's truth (``true_azimuth``,
+    ``true_latitude``, rad). ``with session:`` (or :meth:`close`) closes it."""
 
-    def __init__(self, board, instrument, *, latitude, truth=None, writer=None, progress=None,
-                 clock_hz=None):
+    def __init__(self, board: Board | None, instrument: Instrument, *, latitude: float,
+                 truth: dict[str, float] | None = None, writer: DataWriter | None = None,
+                 progress: Progress | None = None, clock_hz: int | None = None):
         self.board = board
         self._clock_hz = clock_hz       # without a board (a replay): the file's clock, Hz
         self.inst = instrument
@@ -83,9 +97,25 @@ class Session:
         self.progress = progress
         self.parts = []
         self.phase = "start-up"
+        self.closed = False             # set by host.cleanup._finish
+
+    def close(self) -> None:
+        """Save the records received, close the data file and the board
+        (:func:`host.cleanup._finish`); nothing if already closed."""
+        from .cleanup import _finish
+        _finish(self, None)
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        """The clean-up of :func:`host.cleanup.finished`: on an error or Ctrl-C stop the
+        platform and the bias table first; the data file's end says why it ended."""
+        from .cleanup import _finish
+        _finish(self, exc)
 
     @property
-    def clock_hz(self):
+    def clock_hz(self) -> int | None:
         return self._clock_hz if self.board is None else self.board.clock_hz
 
     def take(self):
@@ -156,12 +186,18 @@ class Session:
         return pos
 
 
-def open_session(*, device=None, sim=False, preset=None, seed=None, settings=None, latitude=None,
-                 out=None, command="find", progress=None, arw=None, config=None):
-    """Open the board (real or ``--sim``) and the data file; ``arw``: a calibrated angle
-    random walk, rad/sqrt(s) (None: measured on the find's dwells); ``config(instrument)``:
-    the run's options and resolved configuration for the data file's header (with the command
-    line, :data:`COMMAND_LINE`)."""
+def open_session(*, device: str | None = None, sim: bool = False,
+                 preset: str | os.PathLike[str] | None = None, seed: int | None = None,
+                 settings: Mapping[str, Any] | None = None, latitude: float | None = None,
+                 out: str | os.PathLike[str] | None = None, command: str = "find",
+                 progress: Progress | None = None, arw: float | None = None,
+                 config: Callable[[Instrument], dict[str, Any]] | None = None) -> Session:
+    """Open the board (real at URL ``device``, or found; or the twin with ``sim``) and the data
+    file ``out``; ``preset``: name or TOML path (default "paper"), ``settings`` its overrides
+    (``{"section.key": value}``); ``latitude`` in rad (the twin's site by default; a real board
+    needs it); ``arw``: a calibrated angle random walk, rad/sqrt(s) (None: measured on the
+    find's dwells); ``config(instrument)``: the run's options and resolved configuration for
+    the data file's header (with the command line, :data:`COMMAND_LINE`)."""
     from sim.preset import load_preset
     truth = None
     overrides = dict(settings or {})

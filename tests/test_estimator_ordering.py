@@ -31,8 +31,8 @@ def _errors():
     errors = {}
     for seed in range(3000, 3000 + RUNS):
         with east_fine_find(preset="paper", seed=seed, samples=SAMPLES, estimator="moving",
-                            command="ordering") as (s, truth, _, _, angles):
-            az = compare_estimators(s, s.last_dwells, angles, az0=truth)
+                            command="ordering") as (s, truth, fine):
+            az = compare_estimators(s, fine.dwells, fine.angles, az0=truth)
         for name, value in az.items():
             errors.setdefault(name, []).append(wrapped(value - truth) / ARCSEC)
     return {name: np.array(e) for name, e in errors.items()}

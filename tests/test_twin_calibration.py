@@ -26,8 +26,8 @@ def _scatter(samples, seeds):
     errors = {}
     for seed in seeds:
         with east_fine_find(preset="paper", seed=seed, samples=samples, estimator="moving",
-                            command="calibration") as (s, truth, sol, ests, angles):
-            az = compare_estimators(s, s.last_dwells, angles, az0=truth)
+                            command="calibration") as (s, truth, fine):
+            az = compare_estimators(s, fine.dwells, fine.angles, az0=truth)
         for name, value in az.items():
             errors.setdefault(name, []).append(wrapped(value - truth) / ARCSEC)
     return {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in errors.items()}

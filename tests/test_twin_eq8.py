@@ -24,10 +24,10 @@ def test_ordinary_average_scatter_matches_eq8():
     errors, durations = [], []
     for seed in range(1000, 1000 + RUNS):
         with east_fine_find(preset="ideal", seed=seed, samples=16, estimator="ordinary",
-                            settings=SETTINGS, command="eq8") as (s, truth, sol, ests, _):
+                            settings=SETTINGS, command="eq8") as (s, truth, fine):
             inst = s.inst
-        errors.append(wrapped(sol.azimuth - truth))
-        durations += [e.duration / s.clock_hz for e in ests]
+        errors.append(wrapped(fine.solution.azimuth - truth))
+        durations += [e.duration / s.clock_hz for e in fine.estimates]
     t = float(np.mean(durations))                       # one position's dwell, s
     q = inst.q
     rw = ARW_DEG_RTH * math.pi / 180 / 60              # rad/sqrt(s)

@@ -12,7 +12,8 @@ __all__ = ["east_fine_find", "wrapped"]
 
 @contextmanager
 def east_fine_find(*, preset, seed, samples, estimator, command, settings=None):
-    """Yields ``(session, truth, solution, estimates, angles)``; closes the board after."""
+    """Yields ``(session, truth, fine)``, ``fine`` the :class:`host.results.FineFind`; closes
+    the board after."""
     s = open_session(sim=True, preset=preset, seed=seed, settings=settings, command=command)
     try:
         b, inst = s.board, s.inst
@@ -23,9 +24,7 @@ def east_fine_find(*, preset, seed, samples, estimator, command, settings=None):
         s.wait_records(3)
         truth = s.truth["true_azimuth"]
         p_east = (math.pi / 2 - truth) % (2 * math.pi)
-        sol, ests, angles = fine_find(s, az0=truth, estimator=estimator, samples=samples,
-                                      p1=p_east)
-        yield s, truth, sol, ests, angles
+        yield s, truth, fine_find(s, az0=truth, estimator=estimator, samples=samples, p1=p_east)
     finally:
         s.board.close()
 
