@@ -44,8 +44,27 @@ def shared_fixture_group(item):
     return f"{module}::{','.join(keys)}"
 
 
+#: The order the tests start in, longest first, so that under xdist no worker is left with a
+#: bitstream or a long bench at the end while the other idles (a group goes whole to the first
+#: free worker): the whole-instrument bitstreams (the iCE40's is the longest test), the twin and
+#: the find in Verilator, the other bitstreams, the other cocotb benches, the slow studies, then
+#: the rest. Within a rank the collection order is kept.
+START_RANK = (("ice40_instrument",), ("ecp5_instrument",), ("twin_log", "find_log"),
+              ("synthesis",), ("cocotb",), ("slow",))
+
+
+def start_rank(item):
+    """The rank of ``item`` in :data:`START_RANK` (the rest: after all of them)."""
+    names = set(getattr(item, "fixturenames", ())) | {m.name for m in item.iter_markers()}
+    for rank, keys in enumerate(START_RANK):
+        if names & set(keys):
+            return rank
+    return len(START_RANK)
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         group = shared_fixture_group(item)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(name=group))
+    items.sort(key=start_rank)          # stable: the collection order within a rank

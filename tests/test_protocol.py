@@ -1,6 +1,4 @@
 """The protocol's Python side: CRC, stuffing, the deframer's resynchronisation; the register map."""
-# amaranth: UnusedElaboratable=no
-# (the gateware components below are built for their signatures only, never elaborated)
 
 import random
 from pathlib import Path
@@ -41,12 +39,14 @@ def test_gateware_state_ports_take_the_contracts_enums():
     """The sequencer's and the motion controller's ``state`` ports are shaped by the contract's
     enums (3 bits), so a new state cannot outgrow the port unnoticed."""
     from amaranth import unsigned
+    from amaranth.hdl import Fragment
     from contract.states import SeqState, MotionState
     from hdl.motion import PlatformMotion
     from hdl.sequencer import BiasSequencer
     for component, enum in ((BiasSequencer(), SeqState), (PlatformMotion(), MotionState)):
         assert component.signature.members["state"].shape is enum
         assert component.state.shape() == unsigned(3)
+        Fragment.get(component, None)       # elaborated: it builds, and is not left unused
     assert max(SeqState) < 8 and max(MotionState) < 8
 
 
