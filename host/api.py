@@ -25,7 +25,7 @@ import os
 from collections.abc import Mapping
 from typing import Any
 
-from . import estimators as _est
+from . import gateware_check as _gw
 from .errors import NfError
 from .find_commands import _find_on
 from .progress import Progress
@@ -36,8 +36,9 @@ __all__ = ["open_twin", "open_device", "find", "Session", "FindResult", "Heading
            "CoarsePosition", "NoiseSummary", "FineFind", "NfError", "ESTIMATOR_NAMES"]
 
 #: The rate estimators a find may use (``estimator=``): "ordinary", "moving", "interpolated"
-#: (the paper's) and "optimal" (the default).
-ESTIMATOR_NAMES: tuple[str, ...] = tuple(_est.ESTIMATORS)
+#: (the paper's), "optimal" (the default) and "gateware" (the moving average as the board's
+#: accumulator computed it, :mod:`host.gateware_check`).
+ESTIMATOR_NAMES: tuple[str, ...] = tuple(_gw.FIND_ESTIMATORS)
 
 _Path = str | os.PathLike[str]
 

@@ -6,7 +6,9 @@ Parses and checks the arguments up front (:mod:`host.cli_args`, :mod:`host.cli_p
 :mod:`host.cli_dispatch`),
 imported only when that subcommand runs. Prints the result for people or as JSON
 (:mod:`host.output`). Exit status:
-0 on success, ``NfError.exit_code`` for the host's errors, 2 for a bad command line, 130 after
+0 on success, ``NfError.exit_code`` for the host's errors (also 11,
+:class:`host.errors.AccumulatorMismatch`, after a find whose result is printed but whose board's
+accumulator disagreed with the host's sums), 2 for a bad command line, 130 after
 Ctrl-C or SIGINT and 143 after SIGTERM, from a terminal, a script or a supervisor alike (once the
 procedure has cleaned up and saved its data), 1 for anything else (a bug).
 """
@@ -81,6 +83,16 @@ def _report_error(command, exc, code, as_json):
         print(output.dumps(output.error_json(command, exc, code)))
 
 
+def _result_fault(result):
+    """The gateware fault a find's result reports (``gateware_fault``; a campaign's: of any of
+    its runs), or None."""
+    res = output.as_mapping(result) or {}
+    runs = res.get("runs") if isinstance(res.get("runs"), list) else []
+    faults = [r.get("gateware_fault") for r in [res, *[output.as_mapping(x) or {} for x in runs]]]
+    faults = [f for f in faults if f]
+    return "; ".join(dict.fromkeys(faults)) or None
+
+
 def main(argv=None):
     """Run ``nf-host`` with ``argv`` (default sys.argv[1:]); returns the exit status."""
     parser = build_parser()
@@ -125,6 +137,12 @@ def main(argv=None):
             if plot:
                 print(f"{PROG}: the plot is in {os.path.abspath(plot)}", file=sys.stderr)
         sys.stdout.flush()          # a closed pipe is reported here, not at exit
+        fault = _result_fault(result)
+        if fault:                   # the result is printed (the host's azimuth), the exit says it
+            from .errors import AccumulatorMismatch
+            print(f"{PROG}: warning: {fault}", file=sys.stderr)
+            print(f"hint: {AccumulatorMismatch.hint}", file=sys.stderr)
+            return AccumulatorMismatch.exit_code
         return 0
     except KeyboardInterrupt as exc:
         restore_signals()

@@ -9,10 +9,11 @@ import math
 from .units import parse_angle, from_arcsec, from_arcmin, deg
 
 PROG = "nf-host"
-#: Estimators a find can use (the names of host.estimators.ESTIMATORS, kept here so that the
-#: parser loads without numpy): the paper's ordinary and moving averages, the average of the
-#: interpolated mark angles, and the optimal (GLS) estimator.
-ESTIMATORS = ("ordinary", "moving", "interpolated", "optimal")
+#: Estimators a find can use (the names of host.gateware_check.FIND_ESTIMATORS, kept here so
+#: that the parser loads without numpy): the paper's ordinary and moving averages, the average
+#: of the interpolated mark angles, the optimal (GLS) estimator (host.estimators.ESTIMATORS),
+#: and the moving average as the board's accumulator computed it.
+ESTIMATORS = ("ordinary", "moving", "interpolated", "optimal", "gateware")
 DEFAULT_ESTIMATOR = "optimal"
 #: Boards and bitstream variants of ``nf-host load`` (as in hdl.build).
 LOAD_BOARDS = ("icehx8k-evn", "ulx3s-25f")
@@ -199,4 +200,19 @@ def _port(text):
         raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
     if not 0 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"port must be 0..65535, not {value}")
+    return value
+
+
+#: The fastest pace of ``sim-board --speed``: board seconds per wall-clock second.
+MAX_SIM_SPEED = 1e6
+
+
+def _speed(text):
+    """A pace of ``sim-board``, > 0 and at most MAX_SIM_SPEED (beyond that, --fast)."""
+    value = _float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a speed factor > 0, not {text}")
+    if value > MAX_SIM_SPEED:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SIM_SPEED:.0f}; for a board "
+                                         "as fast as it computes use --fast")
     return value

@@ -6,6 +6,7 @@ and its keyword arguments in SI (``docs/cli.md``).
 
 import importlib
 import os
+import sys
 
 from . import output
 
@@ -41,6 +42,20 @@ def _find_kwargs(args):
             "arw": args.arw, "turns": args.turns}
 
 
+def _sim_pace(args):
+    """``(realtime, speed)`` of ``sim-board``: --realtime or --fast as given, else realtime when
+    --speed is given or stdout is a terminal (a person), fast otherwise (tests, the bench)."""
+    from .errors import UsageError
+    speed = getattr(args, "speed", None)
+    pace = getattr(args, "pace", None)
+    if pace == "fast" and speed is not None:
+        raise UsageError("--speed paces the board; it means nothing with --fast",
+                         hint="drop --fast (--speed implies --realtime), or drop --speed")
+    if pace is None:
+        pace = "realtime" if speed is not None or sys.stdout.isatty() else "fast"
+    return pace == "realtime", 1.0 if speed is None else speed
+
+
 def _kwargs(args, progress):
     """The keyword arguments of the subcommand's procedure (SI units; docs/cli.md)."""
     c = args.command
@@ -74,14 +89,18 @@ def _kwargs(args, progress):
         with serve_errors():
             args.host, args.port = parse_listen(args.listen)
     if c == "sim-board":
+        realtime, speed = _sim_pace(args)
+        pace = (f"at {speed:g}x a board's pace" if speed != 1 else "at a board's pace") \
+            if realtime else "as fast as it computes"
+
         def ready(url):
             if args.json:
                 print(output.dumps({"command": c, "ok": True, "url": url}), flush=True)
             else:
-                print(f"serving the simulated board on {url} (Ctrl-C to stop)", flush=True)
+                print(f"serving the simulated board on {url}, {pace} (Ctrl-C to stop)", flush=True)
         return {"host": args.host, "port": args.port, "preset": args.preset, "seed": args.seed,
                 "settings": dict(args.settings), "latitude": args.latitude, "heading": args.heading,
-                "ready": ready, "progress": progress}
+                "realtime": realtime, "speed": speed, "ready": ready, "progress": progress}
     raise AssertionError(c)
 
 

@@ -7,7 +7,7 @@ import argparse
 from .cli_args import (PROG, ESTIMATORS, DEFAULT_ESTIMATOR, LOAD_BOARDS, LOAD_VARIANTS,
                        MAX_LATITUDE_DEG, DEFAULT_SIM_PORT, LONGEST_UNASKED,
                        DEFAULT_SWEEP_STEP_ARCMIN, _angle, _latitude, _device, _seconds, _count,
-                       _seed, _sigma_arcsec, _arw, _step_arcmin, _setting, _png, _port)
+                       _seed, _sigma_arcsec, _arw, _step_arcmin, _setting, _png, _port, _speed)
 from .units import from_arcmin
 
 
@@ -113,10 +113,15 @@ _EPILOGS = {
 serving another client" at once (exit 3); each new client gets a freshly built board (the same
 --preset, --seed, --set) in its power-on state.
 
+pace: at a terminal the board runs at a board's pace (--realtime: records, moves and timeouts
+take their real seconds; --speed 10 for ten times as fast); else, or with --fast, as fast as it
+computes.
+
 examples:
   nf-host sim-board                              # serves socket://127.0.0.1:9400
   nf-host sim-board --listen 127.0.0.1:9401      # another loopback port
   nf-host sim-board --port 0 --preset paper --seed 3 --heading 123.4 --json
+  nf-host sim-board --speed 20                   # paced, 20 board seconds a second
   nf-host find --device socket://127.0.0.1:9400  # in another terminal""",
 }
 
@@ -205,6 +210,17 @@ exit status:
     p.add_argument("--latitude", metavar="DEG", type=_latitude, help="simulated latitude, degrees")
     p.add_argument("--heading", metavar="DEG", type=_angle,
                    help="true azimuth of the simulated platform zero, degrees (default: the preset's)")
+    g = p.add_argument_group("pace")
+    pace = g.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", dest="pace", action="store_const", const="realtime",
+                      help="board time follows the wall clock, as on a board (the default when "
+                           "stdout is a terminal)")
+    pace.add_argument("--fast", dest="pace", action="store_const", const="fast",
+                      help="run the board as fast as it computes (the default otherwise: tests, "
+                           "the bench)")
+    g.add_argument("--speed", metavar="FACTOR", type=_speed,
+                   help="with --realtime: board seconds per wall-clock second (default 1; "
+                        "implies --realtime)")
     return parser
 
 

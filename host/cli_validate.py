@@ -80,7 +80,8 @@ def _validate(args):
         error("give the dwell as -N samples or as --dwell seconds, not both")
     if n is not None and m is not None and m > n:
         error(f"-M {m} is more than -N {n}: the moving average needs 1 <= M <= N")
-    if m is not None and cmd in ("find", "campaign", "sweep") and args.estimator != "moving":
+    if m is not None and cmd in ("find", "campaign", "sweep") \
+            and args.estimator not in ("moving", "gateware"):
         error(f"-M is the moving average's; the {args.estimator} estimator has no start points: "
               "give --estimator moving with -M")
     turns = getattr(args, "turns", None)
@@ -114,6 +115,8 @@ def _validate(args):
         error(f"the preset's site.latitude {deg(the_preset.site.latitude):g}° is beyond "
               f"±{MAX_LATITUDE_DEG:g}°: too near a pole to find north; give --set "
               "site.latitude=DEG within it")
+    if finds and args.estimator == "gateware" and (n is not None or args.dwell is not None):
+        _check_gateware_dwell(args, the_preset, n, error)
     if finds and args.estimator == "optimal" and (n is not None or args.dwell is not None):
         from .dwell import MIN_SAMPLES          # its dwells are not rounded up to whole cycles
         rev_s = 2 * math.pi / the_preset.table.rate
@@ -150,3 +153,17 @@ def _validate(args):
             error(f"{path}: is a folder, not a file")
         error(f"{path}: not a regular file (a device or a pipe); give a file"
               if os.path.exists(path) else f"{path}: no such file")
+
+
+def _check_gateware_dwell(args, preset, n, error):
+    """``--estimator gateware``: the fine dwell (whole bias cycles) must fit the board's
+    accumulator (at most N_MAX samples, :mod:`contract.accumulator`)."""
+    from contract.accumulator import N_MAX
+    turns = args.turns or preset.table.turns
+    revs = n if n is not None else max(2, round(args.dwell / (2 * math.pi / preset.table.rate)))
+    cycles = max(1, round(revs / (2 * turns)))
+    total = 2 * (turns + 1) * cycles
+    if total > N_MAX:
+        error(f"--estimator gateware: a fine dwell of {cycles} bias cycles is {total} samples, "
+              f"more than the gateware accumulator's {N_MAX}; give a shorter -N or --dwell, or "
+              "--estimator moving")

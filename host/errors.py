@@ -8,6 +8,7 @@ with ``exit_code``; ``docs/exit-codes.md`` lists the codes. Anything else that e
 __all__ = ["NfError", "UsageError", "NoBoard", "PermissionDenied", "ProtocolMismatch",
            "CommandRejected", "GatewareMismatch", "LinkLost", "LinkTimeout", "DeviceFault",
            "BiasFault", "PlatformFault", "EStop", "RecordLoss", "DataFileError", "FindFailed",
+           "AccumulatorMismatch",
            "EXIT_OK", "EXIT_INTERNAL", "exit_codes", "UDEV_RULE_PATH"]
 
 #: Success.
@@ -129,6 +130,17 @@ class FindFailed(NfError):
     """The north find failed: too few good samples."""
     exit_code = 10
     hint = "keep the base still, check the platform moves and the record flags, and find again"
+
+
+class AccumulatorMismatch(NfError):
+    """The board's moving-average accumulator disagrees with the host's sums of the same records.
+
+    After a find, its result is printed (the azimuth is the host's, from the records) and
+    ``nf-host`` exits with this code; with ``--estimator gateware`` the find fails with it."""
+    exit_code = 11
+    hint = ("the gateware is faulty or not the build this host expects: reload the instrument "
+            "bitstream (make bitstream VARIANT=instrument) and find again; --estimator moving "
+            "computes the same average from the records")
 
 
 def exit_codes():

@@ -15,6 +15,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from contract.registers import REGISTERS
+from contract.accumulator import N_MAX
 from .errors import UsageError
 from . import estimators as est
 from .samples import cycle_length, platform_angle
@@ -26,6 +27,7 @@ from .cleanup import _step
 from .live_sigma import _LiveSigma
 from .find_result import _result
 from .results import FineFind
+from . import gateware_check as gw
 
 if TYPE_CHECKING:
     from .coarse import CoarseResult
@@ -48,50 +50,69 @@ def fine_find(session: Session, *, az0: float, estimator: str = "optimal",
     (:class:`host.coarse.CoarseResult`), whose positions the live σ counts. Without ``p1``
     (rad) the sensitive axis goes first to east or to west, whichever is nearer. Returns the
     :class:`host.results.FineFind`: the solution, the two rate estimates, platform angles and
-    :class:`host.dwell.Dwell`, and the live σ."""
+    :class:`host.dwell.Dwell`, the live σ, and the check of the board's accumulator on each dwell
+    (:mod:`host.gateware_check`; ``estimator="gateware"``: the rates are the board's)."""
     inst = session.inst
+    sw = gw.software_estimator(estimator)
     n = samples or inst.samples
     if p1 is None:
         p1 = nearer_of_east_west(az0, session.platform_angle())
     whole = whole_cycles_for(estimator)
     total = _cycles(n, inst) * cycle_length(inst.turns) if whole else n
-    if estimator == "moving" and moving_points is not None and moving_points > total:
+    if estimator == gw.GATEWARE and total > N_MAX:
+        raise UsageError(f"a dwell of {total} samples is more than the gateware accumulator's "
+                         f"{N_MAX}", hint="give a shorter -N or --dwell, or --estimator moving")
+    if sw == "moving" and moving_points is not None and moving_points > total:
         raise UsageError(f"-M {moving_points} is more than the {total} samples of a dwell: the "
                          f"moving average needs 1 <= M <= N",
                          hint=f"give -M {total // 3} (about a third of N) or a longer dwell")
     extra = [] if coarse is None else list(zip(coarse.angles, coarse.samples))
-    live = _LiveSigma(session, estimator=estimator, m=moving_points, target=target_sigma,
+    live = _LiveSigma(session, estimator=sw, m=moving_points, target=target_sigma,
                       progress=progress, total=total, az0=az0, p1=p1,
                       extra=extra)
     if coarse is not None:          # the noise model pooled over the dwells so far
         live.pool = [residual_stats(s) for s in coarse.samples]
     session.event("fine_find", azimuth=az0, p1=p1)
-    angles, ests, dwells = [], [], []
+    angles, ests, dwells, checks, accs = [], [], [], [], []
+    known = [] if coarse is None else list(coarse.samples)     # the K of ACC_K is from them
     for i, p in enumerate((p1, p1 + math.pi)):
         _step(progress, 0, live.total, f"fine find {i + 1}/2: platform move")
         session.move_to(p)
+        armed = gw.arm(session, total, estimator=estimator, moving_points=moving_points,
+                       k=gw.best_k(inst, known))
         d = _dwell(session, n, f"fine{i + 1}", live=live, whole_cycles=whole)
-        e, smp = _estimate(d, inst, estimator=estimator, m=moving_points,
+        e, smp = _estimate(d, inst, estimator=sw, m=moving_points,
                            clock_hz=session.clock_hz, label=f"fine position {i + 1}")
+        entry, acc = gw.check(session, armed, d, position=i + 1,
+                              mark0_seq=int(smp.records["seq"][0]), length=len(smp))
+        checks.append(entry)
+        accs.append(acc)
+        known.append(smp)
         ests.append(e)
         dwells.append(d)
         angles.append(platform_angle(smp, plat_cpr=inst.plat_cpr))
         if i == 0:
             live.first_done(e, smp)
     # the final rates with one noise model measured on both dwells
-    ests = [e for e, _ in estimate_dwells(dwells, inst, estimator=estimator,
-                                          m=moving_points, clock_hz=session.clock_hz,
-                                          labels=["fine position 1", "fine position 2"])]
+    pairs = estimate_dwells(dwells, inst, estimator=sw, m=moving_points,
+                            clock_hz=session.clock_hz, labels=["fine position 1", "fine position 2"])
+    ests = [e for e, _ in pairs]
+    if estimator == gw.GATEWARE:
+        ests = gw.gateware_estimates(ests, [s for _, s in pairs], accs, checks, inst=inst,
+                                     clock_hz=session.clock_hz)
     sol = two_position(ests[0].rate, ests[1].rate, p1=angles[0], p2=angles[1],
                        latitude=session.latitude, sigma_w1=ests[0].sigma, sigma_w2=ests[1].sigma,
                        az0_hint=az0)
-    return FineFind(solution=sol, estimates=ests, angles=angles, dwells=dwells, live=live)
+    return FineFind(solution=sol, estimates=ests, angles=angles, dwells=dwells, live=live,
+                    gateware_check=checks, accumulators=accs)
 
 
 def _check_estimator(estimator: str) -> None:
-    """UsageError unless ``estimator`` is one of :data:`host.estimators.ESTIMATORS`."""
-    if estimator not in est.ESTIMATORS:
-        raise UsageError(f"unknown estimator {estimator!r}; choose from {sorted(est.ESTIMATORS)}")
+    """UsageError unless ``estimator`` is one of :data:`host.gateware_check.FIND_ESTIMATORS`
+    (:data:`host.estimators.ESTIMATORS` and the board's, "gateware")."""
+    if estimator not in gw.FIND_ESTIMATORS:
+        raise UsageError(f"unknown estimator {estimator!r}; choose from "
+                         f"{sorted(gw.FIND_ESTIMATORS)}")
 
 
 def compare_estimators(session, dwells, angles, *, az0, moving_points=None):
@@ -108,18 +129,23 @@ def compare_estimators(session, dwells, angles, *, az0, moving_points=None):
     return out
 
 
-def _final_solve(inst, *, latitude, clock_hz, fine, coarse, estimator, moving_points, az0):
+def _final_solve(inst, *, latitude, clock_hz, fine, coarse, estimator, moving_points, az0,
+                 board=None):
     """The fine pair's rates and, after a coarse find, one weighted solve over every position
     (:func:`host.solvers.joint_solve`), with one noise model pooled over all dwells. ``fine``,
     ``coarse``: the :class:`host.dwell.Dwell` of the fine pair and of the coarse positions; ``az0``:
-    the azimuth the find steered by (the branch; None: position 1 at east). Returns
+    the azimuth the find steered by (the branch; None: position 1 at east); ``board``
+    (``estimator="gateware"``): ``board(estimates, samples)`` gives the fine pair's rates from
+    the board's accumulator (without it: the software moving average of the records). Returns
     ``(solution, fine estimates, fine platform angles, fine samples, coarse estimates)``."""
     dwells = list(fine) + list(coarse)
     labels = ["fine position 1", "fine position 2"] + [
         f"coarse position {i + 1}" for i in range(len(dwells) - 2)]
-    pairs = estimate_dwells(dwells, inst, estimator=estimator, m=moving_points,
-                            clock_hz=clock_hz, labels=labels)
+    pairs = estimate_dwells(dwells, inst, estimator=gw.software_estimator(estimator),
+                            m=moving_points, clock_hz=clock_hz, labels=labels)
     ests = [e for e, _ in pairs]
+    if board is not None:
+        ests[:2] = board(ests[:2], [s for _, s in pairs[:2]])
     angles = [platform_angle(s, plat_cpr=inst.plat_cpr) for _, s in pairs]
     if az0 is None:
         az0 = (math.pi / 2 - angles[0]) % _TWO_PI
@@ -162,7 +188,7 @@ def _find_and_fine(session: Session, *, estimator: str, samples: int | None,
         session.wait_records(1)     # the table runs (the first revolution is not a sample)
     c = None
     if east_angle is None:
-        c = coarse_find(session, estimator=estimator,
+        c = coarse_find(session, estimator=gw.software_estimator(estimator),
                         step=lambda d, n, lb: _step(progress, d, n, lb))
         az0 = c.azimuth
         if fine_turns != inst.turns:    # the half cycle in progress ends during the move
@@ -181,13 +207,17 @@ def _find_and_fine(session: Session, *, estimator: str, samples: int | None,
     fine = fine_find(session, az0=az0, estimator=estimator, samples=samples,
                      moving_points=moving_points, p1=p1, progress=progress,
                      target_sigma=target_sigma, coarse=c)
+    def board(es, smps):            # --estimator gateware: the fine pair's rates, the board's
+        return gw.gateware_estimates(es, smps, fine.accumulators, fine.gateware_check,
+                                     inst=inst, clock_hz=session.clock_hz)
     sol, ests, angles, smps, coarse_ests = _final_solve(
         inst, latitude=session.latitude, clock_hz=session.clock_hz,
         fine=fine.dwells, coarse=c.dwells if c is not None else (), estimator=estimator,
-        moving_points=moving_points, az0=az0)
+        moving_points=moving_points, az0=az0,
+        board=board if estimator == gw.GATEWARE else None)
     res = _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
                   dwells=fine.dwells, samples=smps, live=fine.live,
-                  coarse_estimates=coarse_ests)
+                  coarse_estimates=coarse_ests, gateware=fine.gateware_check)
     session.event("result", azimuth=res["azimuth"], azimuth_sigma=res["azimuth_sigma"],
                   find_duration=res["find_duration"])
     return res, fine

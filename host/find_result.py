@@ -11,7 +11,7 @@ _TWO_PI = 2 * math.pi
 
 
 def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwells=None,
-            samples=None, live=None, coarse_estimates=None):
+            samples=None, live=None, coarse_estimates=None, gateware=None):
     clock = session.clock_hz
     res = {
         "azimuth": sol.azimuth,
@@ -57,6 +57,12 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwel
         res["true_azimuth"] = session.truth["true_azimuth"]
         err = (sol.azimuth - session.truth["true_azimuth"] + math.pi) % _TWO_PI - math.pi
         res["error_angle"] = err
+    if gateware:            # the board's accumulator against the host's sums (issue 16)
+        from .gateware_check import fault_text
+        res["gateware_check"] = [dict(c) for c in gateware]
+        fault = fault_text(gateware)
+        if fault:
+            res["gateware_fault"] = fault
     return res
 
 

@@ -242,6 +242,12 @@ def format_result(command, result, *, counts=False):
             more, keys = _positions(res)
             lines += more
             done |= keys
+    if res.get("gateware_check"):       # one line (host.gateware_check), the fault loudly
+        from .gateware_check import summary_line
+        lines.append(summary_line(res["gateware_check"]))
+        if res.get("gateware_fault"):
+            lines.append(f"WARNING: {res['gateware_fault']}")
+        done |= {"gateware_check", "gateware_fault"}
     for key, value in res.items():
         items = _plain(value)
         if key in done or not isinstance(items, list) or not items or as_mapping(items[0]) is None:

@@ -15,6 +15,7 @@ from .noise import residual_stats
 from .live_sigma import _LiveSigma
 from .find_result import _result
 from .find import _final_solve, _check_estimator
+from .gateware_check import recorded_checks, software_estimator
 
 _TWO_PI = 2 * math.pi
 
@@ -42,7 +43,7 @@ def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=
     _check_estimator(estimator)
     if moving_points is None:
         moving_points = live_options.get("moving_points")
-    elif estimator != "moving":
+    elif estimator not in ("moving", "gateware"):
         raise UsageError(f"-M is the moving average's; the {estimator} estimator has no start "
                          "points", hint="give --estimator moving with -M")
     if arw is None:
@@ -63,7 +64,9 @@ def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=
                                           _dwells_from_events(records, events, turns=preset_turns))
     session = Session(None, inst, latitude=lat, clock_hz=clock,
                       truth=(header.get("metadata") or {}).get("truth"))
-    c = (coarse_result(coarse, inst, estimator=estimator, clock_hz=clock, latitude=lat)
+    sw = software_estimator(estimator)     # the board's sums are not in the file: "gateware"
+    c = (coarse_result(coarse, inst, estimator=sw, clock_hz=clock, latitude=lat)  # replays as
+
          if coarse else None)
     # the branch: the azimuth the find steered by (position 1 may be west), else east first
     az_hint = plan.get("azimuth") if plan else None
@@ -72,11 +75,12 @@ def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=
         moving_points=moving_points, az0=az_hint)
     az0 = az_hint if az_hint is not None else (math.pi / 2 - angles[0]) % _TWO_PI
     p1 = plan.get("p1") if plan and plan.get("p1") is not None else angles[0]
-    live = _replay_live(session, fine, c, estimator=estimator, m=moving_points, az0=az0, p1=p1,
+    live = _replay_live(session, fine, c, estimator=sw, m=moving_points, az0=az0, p1=p1,
                         target=live_options.get("target_sigma"))
     res = _result(sol, ests, angles, session, coarse=c, dwells=fine, samples=smps, live=live,
                   coarse_estimates=coarse_ests,
-                  board_seconds=(done or {}).get("find_duration"))
+                  board_seconds=(done or {}).get("find_duration"),
+                  gateware=recorded_checks(events))     # the live board's, as recorded
     if plot is not None:
         from .plots import plot_live_sigma
         plot_live_sigma(plot, live.trace, target=live.target, result=res)

@@ -111,6 +111,12 @@ class FindResult(Mapping[str, Any]):
     summary: str                            #: what the find did, in one line
     true_azimuth: float | None = None       #: the twin's true azimuth of the zero, rad
     error_angle: float | None = None        #: azimuth - true_azimuth, rad in [-pi, pi)
+    #: the board's accumulator checked against the host's sums, per fine position
+    #: (host.gateware_check): position, status ("match", "mismatch", "not checked"), reason,
+    #: samples (its N), m (its M), first_seq (its mark 0)
+    gateware_check: list[dict[str, Any]] | None = None
+    #: what differs, when a position's check is "mismatch" (a fault of the board)
+    gateware_fault: str | None = None
     #: the link's counters (host.cleanup._link_summary): records, frames_ok, crc_errors,
     #: framing_errors, timeouts, retries, records_missing
     link: dict[str, int] | None = None
@@ -172,10 +178,14 @@ class FineFind:
     """What the east-west fine find (:func:`host.find.fine_find`) hands back: the two-position
     solution (azimuth, headings and their 1σ in rad, the gyro's bias in rad/s), the two
     positions' rate estimates (one noise model over both dwells), the platform angles measured
-    there (rad), the two dwells as received, and the live 1σ (``live.trace``: [(board time s,
-    σ rad, position)]; ``live.at_cycles``: σ rad at each point a dwell could end)."""
+    there (rad), the two dwells as received, the live 1σ (``live.trace``: [(board time s,
+    σ rad, position)]; ``live.at_cycles``: σ rad at each point a dwell could end), and the
+    board's accumulator on each dwell: its check (``gateware_check``, the result's entries) and
+    its registers (``accumulators``, :class:`host.board_values.AccResult`)."""
     solution: TwoPositionSolution
     estimates: list[RateEstimate]
     angles: list[float]
     dwells: list[Dwell]
     live: _LiveSigma
+    gateware_check: list[dict[str, Any]] = field(default_factory=list)
+    accumulators: list[Any] = field(default_factory=list)

@@ -4,8 +4,8 @@
 at once by the protocol model (:class:`sim.link_model.LinkModel`) on the register file model, with
 the gateware's register semantics; commands act on the instrument model at the current simulated
 tick. Reading returns the pending response, record and fault frames; when none is pending the
-simulation runs forward (as fast as it can, never in real time) until a frame appears or an idle
-limit of simulated time has passed.
+simulation runs forward (as fast as it can, never in real time; :class:`sim.paced.PacedBoard`
+paces it by the wall clock) until a frame appears or an idle limit of simulated time has passed.
 
 Records latched while the record stream is off wait in a FIFO of the gateware's depth; one that
 finds it full is lost, counted in ``LOST_TOTAL`` and flagged in the next record written, as in

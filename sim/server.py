@@ -18,7 +18,10 @@ so that a new client's first command is answered at once.
 The serving loop hands what the client sent to ``device.write`` and sends back what
 ``device.read`` returns; a simulated board advances inside ``read``, so the model runs as fast as
 the loop calls it, held back only by TCP flow control when the client stops reading (the loop then
-waits for the client, still refusing other connections).
+waits for the client, still refusing other connections). That is the fast mode (tests, the bench).
+Paced (``serve(realtime=True, speed=...)``, ``nf-host sim-board --realtime``), each board is a
+:class:`sim.paced.PacedBoard`: its board time follows the wall clock since the client's first
+bytes, times ``speed``, so the host meets a board that sends its records at a board's pace.
 """
 
 import ipaddress
@@ -246,9 +249,11 @@ def _answer_busy(conn):
 
 
 def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready=None,
-          progress=None, **board_options):
+          progress=None, realtime=False, speed=1.0, **board_options):
     """Serve ``device_factory()``'s device on ``host:port`` (loopback only) until interrupted.
     ``on_ready(url)`` (or ``ready(url)``) is called once listening, e.g. to print the URL.
+    With ``realtime`` each board is paced (:class:`sim.paced.PacedBoard`): ``speed`` board seconds
+    to the wall-clock second (1: a board's own pace); else it runs as fast as it computes.
 
     Without a ``device_factory`` the device is ``sim.twin.board_from_options(**board_options)``
     (the twin's board built from the CLI's preset, seed, settings, latitude, heading options);
@@ -260,6 +265,12 @@ def serve(device_factory=None, host="127.0.0.1", port=0, *, on_ready=None, ready
             return board_from_options(**board_options)
     elif board_options:
         raise TypeError(f"unexpected options with a device_factory: {sorted(board_options)}")
+    if realtime:
+        from sim.paced import check_speed, paced_factory
+        try:
+            device_factory = paced_factory(device_factory, check_speed(speed))
+        except ValueError as exc:
+            raise ServeError(str(exc), hint="give --speed a number > 0, e.g. 1 or 10") from None
     server = BoardServer(device_factory, host, port)
     try:                        # the first client's board, built before anyone is told to come
         server.device = device_factory()

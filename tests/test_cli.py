@@ -236,8 +236,9 @@ def test_sim_board(monkeypatch, capsys):
 def test_choices_match_the_modules():
     from hdl.build import BOARDS, VARIANTS
     from host.estimators import ESTIMATORS
+    from host.gateware_check import FIND_ESTIMATORS, GATEWARE
     assert cli.LOAD_BOARDS == tuple(sorted(BOARDS)) and cli.LOAD_VARIANTS == tuple(VARIANTS)
-    assert cli.ESTIMATORS == tuple(ESTIMATORS)
+    assert cli.ESTIMATORS == FIND_ESTIMATORS == (*ESTIMATORS, GATEWARE)
 
 
 # --- exit codes ----------------------------------------------------------------------------

@@ -19,7 +19,7 @@ from sim.preset import PresetError, load_preset
 ERROR_LINE = re.compile(r"^nf-host(?: [\w-]+)?: error: ")
 PROCEDURES = ("find", "campaign", "sweep", "record", "replay", "allan", "status", "load")
 #: Exit statuses of docs/cli.md "Exit status" (1 is a bug; 130/143 need a signal).
-BOARD_ERRORS = set(range(3, 11))
+BOARD_ERRORS = set(range(3, 12))
 
 
 def _subcommands():

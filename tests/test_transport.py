@@ -109,7 +109,7 @@ def test_every_error_has_its_own_documented_code():
     # distinct kinds of failure have distinct codes (subclasses share their parent's)
     top = [errors.UsageError, errors.NoBoard, errors.PermissionDenied, errors.ProtocolMismatch,
            errors.GatewareMismatch, errors.LinkLost, errors.DeviceFault, errors.DataFileError,
-           errors.FindFailed]
+           errors.FindFailed, errors.AccumulatorMismatch]
     codes = [cls.exit_code for cls in top]
     assert len(set(codes)) == len(codes) and 0 not in codes and 1 not in codes
     for cls in top:
