@@ -291,6 +291,10 @@ def main(argv=None):
     except (subprocess.CalledProcessError, FileNotFoundError, ValueError) as exc:
         print(f"nf-build: {args.board}: build failed: {exc}", file=sys.stderr)
         return 2
+    except PlaceRouteTimeout as exc:
+        print(f"nf-build: {args.board}: build failed: {exc} (a loaded machine slows nextpnr: "
+              f"build again with nothing else running)", file=sys.stderr)
+        return 2
     if not report["timing_met"]:
         print(f"nf-build: {args.board}: timing not met ({report['fmax_mhz']} MHz < "
               f"{report['clock_mhz']} MHz)", file=sys.stderr)

@@ -149,3 +149,14 @@ def test_script_without_the_seed_is_refused(tmp_path, tools):
     script.write_text(script.read_text().replace("--seed 1 ", ""))
     with pytest.raises(ValueError, match="no '--seed 1'"):
         _sweep(tmp_path, env)
+
+
+def test_nf_build_reports_a_timeout_without_a_traceback(monkeypatch, capsys):
+    """``nf-build`` after every seed ran past the limit: exit 2 and one line that says what to
+    do, not a traceback."""
+    def timed_out(*args, **kwargs):
+        raise PlaceRouteTimeout("nextpnr ran past 720 s on every seed, [1, 2, 3, 4]")
+    monkeypatch.setattr(hdl.build, "build", timed_out)
+    assert hdl.build.main(["icehx8k-evn", "--variant", "instrument"]) == 2
+    err = capsys.readouterr().err
+    assert "every seed" in err and "nothing else running" in err and "Traceback" not in err

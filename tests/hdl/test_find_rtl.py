@@ -51,6 +51,9 @@ def test_find_azimuth_within_sigma(find_log, checked):
     # every fine sample with the platform still was used: no loss, no flags
     assert res["samples_left_out"] == [0, 0], res["left_out_reasons"]
     assert res["link"]["records_missing"] == 0 and res["link"]["crc_errors"] == 0
+    # the board's accumulator (the RTL's) gave the host's sums of the same records, both dwells
+    print("gateware check:", res["gateware_check"])
+    assert [c["status"] for c in res["gateware_check"]] == ["match", "match"], res["gateware_check"]
 
 
 def test_find_records_match_model(find_log, checked):
