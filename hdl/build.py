@@ -50,9 +50,10 @@ ROOT = Path(__file__).resolve().parent.parent
 #: 5. The order is fixed, so a build is still a function of its plan; the report says which seed
 #: won and what each one tried reached.
 SEEDS = {"ecp5": (1, 2, 3, 4, 5, 6, 7, 8), "ice40": (1, 2, 3, 4)}
-#: Wall-clock limit of one nextpnr run, s (a whole instrument placement takes 2-5 min on a
-#: 2-core machine, and a congested iCE40 route up to about 10); see :func:`_run_toolchain`.
-PNR_TIMEOUT_S = 720
+#: Wall-clock limit of one nextpnr run, s: a whole ECP5 instrument placement takes 2-5 min on a
+#: 2-core machine, the iCE40 instrument's about 9 with the machine otherwise idle and more beside
+#: another job; the limit only ends a router that loops (see :func:`_run_toolchain`).
+PNR_TIMEOUT_S = 1000
 #: The fmax the seed sweep aims for, as a multiple of the system clock, by variant and family: a
 #: 20 % margin for the bring-up core (its test asks for 120 MHz on the ECP5); 10 % for the whole
 #: instrument on the ECP5 (110 MHz at its 100 MHz clock, the target of issue 16; its default seed
