@@ -228,13 +228,13 @@ def board_moving_rate(acc, records, *, n, m, k_fixed, k=None):
     AccResult of N = ``n``, M = ``m``, ACC_K = ``k_fixed``), at ``k`` counts per revolution
     (None: at ACC_K): ``end_a - start_a`` moved by ``(k_fixed - k*2**16) * sum_i s_i*w_i`` with
     the directions ``s_i`` of the dwell's ``records`` (its n + 1 from mark 0); exact, rounded
-    once."""
-    num = Fraction(acc.end_a - acc.start_a)
+    once (:func:`host.estimators.rate_from_gateware_sums`)."""
+    sums = {name: getattr(acc, name) for name in SUM_NAMES}
     if k is not None:
         s = np.sign(np.asarray(records)["bias_delta"][1:n + 1].astype(np.int64))
         w = est.moving_average_weights(n, m)
-        num += (k_fixed - Fraction(float(k)) * (1 << FRAC_BITS)) * int(np.dot(s, w))
-    return float(num / ((1 << FRAC_BITS) * (acc.end_d - acc.start_d)))
+        sums["end_a"] += (k_fixed - Fraction(float(k)) * (1 << FRAC_BITS)) * int(np.dot(s, w))
+    return float(est.rate_from_gateware_sums(sums)["moving"])
 
 
 def gateware_estimates(ests, samples, accs, checks, *, inst, clock_hz):

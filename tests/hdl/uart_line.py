@@ -230,13 +230,12 @@ class ReceiverModel:
                 cycles = ev[1]
                 if i == 0 or events[i - 1][0] != "idle" or not follows(i, "idle", 1):
                     raise ValueError(f"event {i}: a pulse needs idle before and after")
-                if cycles <= self.half:
-                    pass                                      # a glitch
-                elif self.half + 1 < cycles <= self.half + self.divisor:
+                # at most half a bit: a glitch, which gives nothing
+                if self.half + 1 < cycles <= self.half + self.divisor:
                     if not follows(i, "idle", 11):
                         raise ValueError(f"event {i}: a start pulse needs a frame of idle")
                     complete(0xFF)
-                else:
+                elif cycles > self.half:
                     raise ValueError(f"event {i}: pulse of {cycles} cycles is ambiguous")
             elif kind == "ready":
                 if not follows(i, "frame"):
