@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 
 ## every test: unit tests, cocotb benches under Verilator, both bitstreams as synthesis tests
 test: install
-	$(PY) -m pytest $(XDIST)
+	$(PY) -m pytest $(XDIST) --durations=20
 
 ## the edit loop: every test but the cocotb benches, the bitstreams and the slow studies
 test-fast: install

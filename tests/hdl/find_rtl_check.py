@@ -29,7 +29,7 @@ from sim.instrument_model import InstrumentModel
 from sim.physics.earth import OMEGA_E
 from sim.twin import RateSchedule, replay_setup
 from runner import Bench, cocotb_tests
-from twin_top import TwinTop
+from twin_top import TwinTop, TWIN_PROBES
 import find_rtl_params as P
 
 __all__ = ["run_bench", "replay", "compare", "reference_sigma", "summary", "bench_run"]
@@ -38,7 +38,7 @@ __all__ = ["run_bench", "replay", "compare", "reference_sigma", "summary", "benc
 def run_bench(*, coarse=True, estimator="moving", name="find_rtl"):
     """Build (once) and run the bench; returns its JSON log (with the build time, s)."""
     t0 = time.perf_counter()
-    bench = Bench(name, TwinTop(params=P.PARAMS, emulator=P.EMU_PARAMS))
+    bench = Bench(name, TwinTop(params=P.PARAMS, emulator=P.EMU_PARAMS), probes=TWIN_PROBES)
     build_s = time.perf_counter() - t0
     path = bench.build_dir / "find_rtl_log.json"
     bench.config = {"log": str(path), "coarse": bool(coarse), "estimator": estimator}

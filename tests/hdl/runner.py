@@ -62,11 +62,15 @@ class Bench:
     """One design under test: an Amaranth component exported to ``<name>.v`` and built once.
 
     ``config`` (JSON-able) reaches the cocotb module as the environment variable
-    ``NF_BENCH_CONFIG``.
+    ``NF_BENCH_CONFIG``. cocotb sees the top module's ports; ``probes`` names the signals inside
+    (by name, in whichever module has one) that a bench reads as well. Nothing else is made
+    visible: Verilator then keeps only the logic the outputs need, and builds and runs the
+    model several times faster than with every signal public (``--public-flat-rw``).
     """
 
-    def __init__(self, name, component, *, config=None):
+    def __init__(self, name, component, *, config=None, probes=()):
         self.name = name
+        self.probes = tuple(probes)
         self.build_dir = BUILD_ROOT / name
         self.build_dir.mkdir(parents=True, exist_ok=True)
         self.config = config or {}
@@ -80,10 +84,25 @@ class Bench:
             sources=[self.source],
             hdl_toplevel=name,
             build_dir=self.build_dir,
-            build_args=["-Wno-fatal", "-Wno-WIDTHEXPAND", "-Wno-WIDTHTRUNC"],
+            build_args=["-Wno-fatal", "-Wno-WIDTHEXPAND", "-Wno-WIDTHTRUNC", "--no-public-flat-rw",
+                        str(self._visible_signals(source))],
             waves=bool(int(os.environ.get("WAVES", "0"))),
             timescale=("1ns", "1ps"),
         )
+
+    def _visible_signals(self, source):
+        """A Verilator control file that makes the top module's ports and the ``probes``
+        visible to cocotb (and nothing else)."""
+        header = re.search(rf"^module {re.escape(self.name)}\((.*?)\);", source, re.M | re.S)
+        ports = [p.strip() for p in header.group(1).split(",")]
+        lines = ["`verilator_config"]
+        lines += [f'public_flat_rw -module "{self.name}" -var "{p}"' for p in ports]
+        lines += [f'public_flat_rw -module "*" -var "{p}"' for p in self.probes]
+        path = self.build_dir / "visible.vlt"
+        text = "\n".join(lines) + "\n"
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
+        return path
 
     def run(self, module, testcase=None):
         env = {

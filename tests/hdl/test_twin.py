@@ -12,7 +12,7 @@ from contract.registers import REGISTERS
 from sim.instrument_model import InstrumentModel
 from sim.twin import RateSchedule, replay_setup
 from runner import Bench, cocotb_tests
-from twin_top import TwinTop
+from twin_top import TwinTop, TWIN_PROBES
 import twin_params as P
 
 pytestmark = pytest.mark.cocotb
@@ -20,7 +20,7 @@ pytestmark = pytest.mark.cocotb
 
 @pytest.fixture(scope="module")
 def twin_log():
-    bench = Bench("twin", TwinTop(params=P.PARAMS, emulator=P.EMU_PARAMS))
+    bench = Bench("twin", TwinTop(params=P.PARAMS, emulator=P.EMU_PARAMS), probes=TWIN_PROBES)
     path = bench.build_dir / "twin_log.json"
     bench.config = {"log": str(path)}
     path.unlink(missing_ok=True)

@@ -15,7 +15,11 @@ from contract.params import PIN_NAMES
 from hdl.emulator import InstrumentEmulator, POS_WIDTH
 from hdl.instrument import Instrument, INPUT_PINS, OUTPUT_PINS
 
-__all__ = ["TwinTop"]
+__all__ = ["TwinTop", "TWIN_PROBES"]
+
+#: The signals inside the board the bench reads besides the top's ports (``runner.Bench``
+#: ``probes``): the register file's command strobes.
+TWIN_PROBES = ("command",)
 
 
 class TwinTop(wiring.Component):
