@@ -9,6 +9,15 @@ The content is ``version, type, tag, body..., crc_hi, crc_lo``: the CRC is CRC-1
 (poly 0x1021, init 0xFFFF) of everything before it, sent most significant byte first, so that the
 CRC of a whole good content is 0. The host chooses ``tag``; a response carries the tag of its
 command. Unsolicited frames (records, faults) carry tag 0. See ``docs/protocol.md``.
+
+Resends (version 2): the board remembers the tag of the last command it executed (0 at reset,
+which no command uses; one answered with an ERROR is not executed). A WRITE with that same tag
+is a resend of a command whose response was lost: it is acknowledged as usual but its register
+writes (command strobes included) are not done again (counted in ``LINK_RESENDS``); READ and
+STREAM are executed again (harmless). This is safe because the host never sends two different
+requests with the same tag in a row (it resends a request with its tag, and a new request takes
+the next tag, 1..255), and the first request of each host session is a READ (identification), so
+a new session cannot be taken for a resend of the previous session's last write.
 """
 
 import enum
@@ -20,7 +29,8 @@ __all__ = ["PROTOCOL_VERSION", "FLAG", "ESC", "ESC_XOR", "MAX_BURST", "MAX_CONTE
            "SIM_BUSY", "SIM_BUSY_LINE", "CRC_ALGORITHM"]
 
 #: Version of this protocol; in every frame and in the PROTOCOL_VERSION register.
-PROTOCOL_VERSION = 1
+#: 2: a WRITE with the tag of the board's last command is acknowledged, not executed again.
+PROTOCOL_VERSION = 2
 FLAG = 0x7E
 ESC = 0x7D
 ESC_XOR = 0x20

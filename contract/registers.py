@@ -248,6 +248,8 @@ _DEFS = (
     R("LINK_ERROR_RESPONSES", 32, A.RO, "ERROR responses sent (unknown command, bad length, ...)", "frames"),
     R("LINK_BUSY_DROPS", 32, A.RO, "good commands dropped because a response was still being sent",
       "frames"),
+    R("LINK_RESENDS", 32, A.RO, "WRITEs with the tag of the last command: acknowledged, not "
+      "executed again, wrapping", "frames"),
 )
 del R, A, F
 

@@ -235,6 +235,7 @@ class Instrument(wiring.Component):
             "LINK_UART_ERRORS": status_word(R["LINK_UART_ERRORS"], frame_errors=urx.frame_errors,
                                             overruns=urx.overruns),
             "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops,
+            "LINK_RESENDS": link.resends,
         }
         for reg in REGISTERS:
             if reg.name in status:

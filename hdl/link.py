@@ -5,6 +5,12 @@ The board executes one command at a time: the executor reads the command from th
 buffer, performs it on the register bus, writes the response content into the transmit buffer,
 and takes no new command until that response has been sent. A good frame that completes while it
 is busy is dropped and counted (``busy_drops``); the host sends one command and waits.
+
+Resends: the executor keeps the tag of the last command it executed (``last_tag``, reset 0,
+which no command uses; a command answered with an ERROR leaves it). A WRITE with that tag is the
+host resending a command whose response was lost: it is acknowledged as usual, its register
+writes (and so its command strobes) are not done again, and it is counted (``resends``). READ
+and STREAM are executed again.
 """
 
 from amaranth import Module, Signal, Cat, Const, Mux
@@ -42,7 +48,7 @@ class Link(wiring.Component):
     fault_event : In(1)
         Strobe: send a FAULT frame carrying ``fault_status``.
     fault_status : In(32)
-    frames_ok, crc_errors, framing_errors, busy_drops, error_responses : Out(32)
+    frames_ok, crc_errors, framing_errors, busy_drops, error_responses, resends : Out(32)
         Wrapping counters.
     """
 
@@ -55,7 +61,7 @@ class Link(wiring.Component):
             "records": In(stream.Signature(RECORD_LAYOUT)), "stream_enable": In(1),
             "fault_event": In(1), "fault_status": In(32),
             "frames_ok": Out(32), "crc_errors": Out(32), "framing_errors": Out(32),
-            "busy_drops": Out(32), "error_responses": Out(32),
+            "busy_drops": Out(32), "error_responses": Out(32), "resends": Out(32),
         })
 
     def elaborate(self, platform):
@@ -129,6 +135,8 @@ class Link(wiring.Component):
         version_ok, burst_ok, addr_ok = Signal(), Signal(), Signal()
         len_read, len_write, len_stream = Signal(), Signal(), Signal()
         is_read, is_write, is_stream = Signal(), Signal(), Signal()
+        last_tag = Signal(8)             # tag of the last command executed (0: none yet)
+        is_resend = Signal()             # this frame's tag is last_tag
 
         with m.FSM(name="executor"):
             with m.State("IDLE"):
@@ -152,6 +160,7 @@ class Link(wiring.Component):
                     len_stream.eq(length == 6),
                     is_read.eq(ftype == FrameType.READ), is_write.eq(ftype == FrameType.WRITE),
                     is_stream.eq(ftype == FrameType.STREAM),
+                    is_resend.eq(tag == last_tag),
                 ]
                 m.next = "DECODE"
             with m.State("DECODE"):
@@ -169,7 +178,7 @@ class Link(wiring.Component):
                         m.d.sync += err_code.eq(ErrorCode.BAD_ADDRESS)
                         m.next = "ERROR"
                     with m.Else():
-                        m.d.sync += bus_addr.eq(base)
+                        m.d.sync += [bus_addr.eq(base), last_tag.eq(tag)]
                         m.next = "ACK_HEADER"
                 with m.Elif(is_write):
                     with m.If(~len_write):
@@ -182,13 +191,16 @@ class Link(wiring.Component):
                         m.d.sync += err_code.eq(ErrorCode.BAD_ADDRESS)
                         m.next = "ERROR"
                     with m.Else():
-                        m.d.sync += [rd_idx.eq(6), bus_addr.eq(base)]
+                        m.d.sync += [rd_idx.eq(6), bus_addr.eq(base), last_tag.eq(tag)]
+                        with m.If(is_resend):
+                            m.d.sync += self.resends.eq(self.resends + 1)
                         m.next = "WRITE_FETCH"
                 with m.Elif(is_stream):
                     with m.If(~len_stream):
                         m.d.sync += err_code.eq(ErrorCode.BAD_LENGTH)
                         m.next = "ERROR"
                     with m.Else():
+                        m.d.sync += last_tag.eq(tag)
                         m.d.comb += [bus.addr.eq(stream_addr), bus.w_en.eq(1),
                                      bus.w_data.eq(hdr[24])]
                         m.next = "STREAM_ACK"
@@ -206,7 +218,8 @@ class Link(wiring.Component):
                     m.d.sync += [rd_idx.eq(rd_idx - 1), nb.eq(0)]
                     m.next = "WRITE_WORD"
             with m.State("WRITE_WORD"):
-                m.d.comb += [bus.addr.eq(bus_addr), bus.w_en.eq(1), bus.w_data.eq(word)]
+                # a resend is acknowledged without its writes
+                m.d.comb += [bus.addr.eq(bus_addr), bus.w_en.eq(~is_resend), bus.w_data.eq(word)]
                 m.d.sync += [k.eq(k + 1), bus_addr.eq(bus_addr + 1)]
                 with m.If(k + 1 == count):
                     m.next = "ACK_HEADER"

@@ -76,7 +76,8 @@ def find(session: Session, *, estimator: str = "optimal", samples: int | None = 
          dwell: float | None = None, moving_points: int | None = None,
          target_sigma: float | None = None, east_angle: float | None = None,
          turns: int | None = None) -> FindResult:
-    """One north find on the open ``session``, as ``nf-host find``: the coarse find, the
+    """One north find on the open ``session``, as ``nf-host find``: the platform homed to its
+    index unless the board is homed (``result.homing``, :mod:`host.homing`), the coarse find, the
     east-west fine pair and the final solve; the bias table is stopped after it. The session
     stays open (close it with ``with session:``).
 

@@ -105,16 +105,17 @@ class Board:
         return out
 
     def write_reg(self, name: str, value: int) -> None:
-        """Write register ``name``; ``rw`` writes are resent on a timeout, ``cmd`` ones are not."""
+        """Write register ``name`` (resent on a lost answer; the board does it once)."""
         reg = self.regs[name]
         if reg.access is Access.RO:
             raise ValueError(f"{name} is read-only")
         words = reg_words(reg, value)
         _log.debug("write %s = %#x", name, value & ((1 << reg.width) - 1))
-        self.link.write(reg.address, words, idempotent=reg.access is Access.RW)
+        self.link.write(reg.address, words)
 
     def command(self, bits: int) -> None:
-        """Pulse the COMMAND bits (:class:`contract.registers.Command`); never resent."""
+        """Pulse the COMMAND bits (:class:`contract.registers.Command`), once: a resend after a
+        lost answer is acknowledged by the board without a second pulse."""
         self.write_reg("COMMAND", int(Command(bits)))
 
     # --- identification ----------------------------------------------------------------------
@@ -229,16 +230,22 @@ class Board:
         return {"state": MotionState(s["state"]).name, "moving": bool(s["moving"]),
                 "settled": bool(s["settled"]), "fault": bool(s["fault"]), "cause": s["fault_cause"]}
 
+    def platform_state_checked(self, *, doing: str = "") -> dict[str, Any]:
+        """:meth:`platform_state`, or the board's fault as an error (PlatformFault, EStop, ...)
+        when the motion controller is in FAULT; ``doing`` (e.g. " while homing") goes into the
+        message."""
+        st = self.platform_state()
+        if st["fault"]:
+            self.link.take_faults()
+            status = self.read_reg("FAULT_STATUS") | FaultBit.PLAT_FAULT
+            raise fault_error(status, f"platform cause bits {st['cause']:#x}{doing}: 1 timeout, "
+                                      "2 not following, 4 e-stop, 8 drive fault")
+        return st
+
     def wait_settled(self, *, timeout: float = 60.0) -> int:
         """Wait until the platform has settled; returns PLAT_COUNT."""
         def settled():
-            st = self.platform_state()
-            if st["fault"]:
-                self.link.take_faults()
-                status = self.read_reg("FAULT_STATUS") | FaultBit.PLAT_FAULT
-                raise fault_error(status, f"platform cause bits {st['cause']:#x}: 1 timeout, "
-                                          "2 not following, 4 e-stop, 8 drive fault")
-            return st["settled"]
+            return self.platform_state_checked()["settled"]
         self._wait_for(settled, timeout, "the platform to settle", PlatformFault)
         return self.read_reg("PLAT_COUNT")
 

@@ -131,7 +131,7 @@ STATUS_READS = (
     ("PLAT_TARGET", "PLAT_STATUS", "PLAT_ERROR", "PLAT_STEPS"),
     ("ACC_N", "ACC_M", "ACC_STATUS", "ACC_FIRST_SEQ"),
     ("FAULT_STATUS", "LINK_FRAMES_OK", "LINK_CRC_ERRORS", "LINK_FRAMING_ERRORS",
-     "LINK_UART_ERRORS", "LINK_ERROR_RESPONSES", "LINK_BUSY_DROPS"),
+     "LINK_UART_ERRORS", "LINK_ERROR_RESPONSES", "LINK_BUSY_DROPS", "LINK_RESENDS"),
 )
 
 
@@ -180,6 +180,6 @@ def status_summary(v, info, clock_hz, host_link):
                        "framing_errors": v["LINK_FRAMING_ERRORS"],
                        "uart_errors": v["LINK_UART_ERRORS"],
                        "error_responses": v["LINK_ERROR_RESPONSES"],
-                       "busy_drops": v["LINK_BUSY_DROPS"]},
+                       "busy_drops": v["LINK_BUSY_DROPS"], "resends": v["LINK_RESENDS"]},
         "host_link": host_link,
     }

@@ -72,7 +72,7 @@ def _link_summary(session):
     seq = session.records()["seq"].astype(np.int64)
     steps = np.diff(seq) % (1 << 32)
     return {k: c[k] for k in ("records", "frames_ok", "crc_errors", "framing_errors", "timeouts",
-                              "retries")} | {"records_missing": int(np.sum(steps[steps > 0] - 1))}
+                              "corrupt_replies", "retries", "command_resends")} | {"records_missing": int(np.sum(steps[steps > 0] - 1))}
 
 
 def _safe_stop(session):

@@ -7,8 +7,8 @@ with ``exit_code``; ``docs/exit-codes.md`` lists the codes. Anything else that e
 
 __all__ = ["NfError", "UsageError", "NoBoard", "PermissionDenied", "ProtocolMismatch",
            "CommandRejected", "GatewareMismatch", "LinkLost", "LinkTimeout", "DeviceFault",
-           "BiasFault", "PlatformFault", "EStop", "RecordLoss", "DataFileError", "FindFailed",
-           "AccumulatorMismatch",
+           "BiasFault", "PlatformFault", "HomingFailed", "EStop", "RecordLoss", "DataFileError",
+           "FindFailed", "AccumulatorMismatch",
            "EXIT_OK", "EXIT_INTERNAL", "exit_codes", "UDEV_RULE_PATH"]
 
 #: Success.
@@ -84,7 +84,7 @@ class LinkLost(NfError):
 
 
 class LinkTimeout(LinkLost):
-    """The board did not answer in time."""
+    """The board did not answer in time (every request is resent with its tag first)."""
     hint = ("check that the board runs the instrument bitstream at the expected baud rate and "
             "that no other program uses the port")
 
@@ -107,6 +107,13 @@ class BiasFault(DeviceFault):
 
 class PlatformFault(DeviceFault):
     """The platform faulted (move timeout, encoder not following, e-stop or drive fault)."""
+
+
+class HomingFailed(PlatformFault):
+    """The platform's index was not seen while homing: the platform is not homed."""
+    hint = ("check the platform encoder's index (Z) channel: its wiring, connector and signal "
+            "level (nf-host status shows core.platform_homed); the platform was stopped where "
+            "the search ended")
 
 
 class EStop(DeviceFault):

@@ -26,6 +26,7 @@ from .noise import residual_stats
 from .cleanup import _step
 from .live_sigma import _LiveSigma
 from .find_result import _result
+from .homing import home_session
 from .results import FineFind
 from . import gateware_check as gw
 
@@ -168,7 +169,8 @@ def _find_and_fine(session: Session, *, estimator: str, samples: int | None,
                    progress: Progress | None, coarse: bool = True,
                    target_sigma: float | None = None,
                    turns: int | None = None) -> tuple[dict[str, Any], FineFind]:
-    """One whole find on an open session: the bias table at the find's cycle, the coarse find
+    """One whole find on an open session: the platform homed to its index if the board is not
+    (:func:`host.homing.home_session`), the bias table at the find's cycle, the coarse find
     (unless ``east_angle``, rad, says where east is), the fine find and the final solve.
     Returns the result dict (:func:`host.find_result._result`) and the fine find."""
     b = session.board
@@ -176,10 +178,11 @@ def _find_and_fine(session: Session, *, estimator: str, samples: int | None,
     session.inst = dataclasses.replace(
         session.inst, turns=coarse_turns if east_angle is None else fine_turns)
     inst = session.inst
-    t0 = b.board_time()
     b.configure(bias_turns=inst.turns, bias_cpr=inst.bias_cpr, mark_pos=0,
                 acc_k=inst.rlg_cpr, bias_mark_timeout=max(10.0, 4 * inst.revolution_time))
     b.set_platform_profile(inst.profile())
+    homing = home_session(session)      # before the find's clock: its duration is its own
+    t0 = b.board_time()
     b.stream(True)
     session.event("bias_turns", turns=inst.turns)
     if not REGISTERS["BIAS_STATUS"].unpack(b.read_reg("BIAS_STATUS"))["motor_en"]:
@@ -217,7 +220,7 @@ def _find_and_fine(session: Session, *, estimator: str, samples: int | None,
         board=board if estimator == gw.GATEWARE else None)
     res = _result(sol, ests, angles, session, coarse=c, board_seconds=b.board_time() - t0,
                   dwells=fine.dwells, samples=smps, live=fine.live,
-                  coarse_estimates=coarse_ests, gateware=fine.gateware_check)
+                  coarse_estimates=coarse_ests, gateware=fine.gateware_check, homing=homing)
     session.event("result", azimuth=res["azimuth"], azimuth_sigma=res["azimuth_sigma"],
                   find_duration=res["find_duration"])
     return res, fine

@@ -88,7 +88,8 @@ def campaign(*, runs=10, device=None, sim=False, preset=None, seed=None, setting
         out_res = {"runs": results, "azimuth": mean,
                    "azimuth_sigma": spread / math.sqrt(runs) if spread is not None else None,
                    "spread_sigma": spread,
-                   "rms_reported_sigma": float(np.sqrt(np.mean(reported ** 2)))}
+                   "rms_reported_sigma": float(np.sqrt(np.mean(reported ** 2))),
+                   "homing": results[0]["homing"]}     # the first find homed, the others did not
         if s.truth:
             out_res["true_azimuth"] = s.truth["true_azimuth"]
         out_res["link"] = _link_summary(s)
@@ -130,7 +131,7 @@ def sweep(*, step_angle, count, device=None, sim=False, preset=None, seed=None, 
         slope, intercept = np.polyfit(x, np.array(ys), 1) if count > 1 else (math.nan, ys[0])
         res = {"steps": xs, "heading_offset_angle": ys, "heading_sigma": sig,
                "step_angle": step_angle, "slope_angle": float(slope),
-               "intercept_angle": float(intercept)}
+               "intercept_angle": float(intercept), "homing": first["homing"]}
     if plot is not None:
         from .plots import plot_sweep
         plot_sweep(plot, res)

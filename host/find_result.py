@@ -11,7 +11,8 @@ _TWO_PI = 2 * math.pi
 
 
 def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwells=None,
-            samples=None, live=None, coarse_estimates=None, gateware=None):
+            samples=None, live=None, coarse_estimates=None, gateware=None, homing=None):
+    """The result dict of a find (``homing``: its :class:`host.homing.Homing`, or None)."""
     clock = session.clock_hz
     res = {
         "azimuth": sol.azimuth,
@@ -52,6 +53,8 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwel
                 for i, e in enumerate(coarse_estimates)]
     if board_seconds is not None:
         res["find_duration"] = board_seconds
+    if homing is not None:
+        res["homing"] = homing.to_dict()
     res["summary"] = _summary(res, coarse)
     if session.truth:
         res["true_azimuth"] = session.truth["true_azimuth"]

@@ -1,15 +1,22 @@
 """The host side of the framed protocol (:mod:`contract.protocol`, ``docs/protocol.md``).
 
 One command at a time: each request gets a tag (1..255, 0 is for unsolicited frames), and the
-response with that tag ends the wait; a late response to an earlier, timed-out request is counted
-(``stale``) and dropped. Idempotent requests (reads, writes of ``rw`` registers, STREAM) are
-resent up to ``retries`` times after a timeout; command strobes are never resent. RECORD frames
-are decoded in batches into :data:`contract.record.RECORD_DTYPE` arrays and FAULT frames queued, apart
-from the responses. Garbage and corrupt frames are skipped (the deframer resynchronises at the next
-flag) and counted. A RECORD whose sequence number is not after the last one received, by less
-than :data:`REORDER_WINDOW`, is a duplicate or arrived out of order: it is dropped and counted
-(``duplicate``, ``out_of_order``); the records it displaced show as a sequence gap. A step back
-by more is passed on (a board that restarted its sequence; :class:`host.board.Board` notices).
+response with that tag ends the wait; a late response to an earlier request is counted
+(``stale``) and dropped. Every request, command strobes included, is resent with the same tag up
+to ``retries`` times: after a timeout (``timeouts``), or at once when a spoilt frame (bad CRC or
+badly framed: perhaps the response) arrived while waiting (``corrupt_replies``); the board
+acknowledges a resent WRITE without doing it again (protocol version 2, ``docs/protocol.md``).
+A response to any attempt ends the wait. Resends are counted in ``retries``, resends of a write
+to COMMAND also in ``command_resends``. Two different requests never share a tag in a row (the
+next request takes the next tag), so the board cannot take a new command for a resend.
+
+RECORD frames are decoded in batches into :data:`contract.record.RECORD_DTYPE` arrays and FAULT
+frames queued, apart from the responses. Garbage and corrupt frames are skipped (the deframer
+resynchronises at the next flag) and counted. A RECORD whose sequence number is not after the
+last one received, by less than :data:`REORDER_WINDOW`, is a duplicate or arrived out of order:
+it is dropped and counted (``duplicate``, ``out_of_order``); the records it displaced show as a
+sequence gap. A step back by more is passed on (a board that restarted its sequence;
+:class:`host.board.Board` notices).
 
 Timeouts: on a real transport ``timeout`` seconds of wall time; on a simulated one (the board
 model runs inside ``read()``, so wall time says nothing) ``sim_reads`` reads in a row that bring
@@ -29,6 +36,7 @@ import numpy as np
 from contract.protocol import (PROTOCOL_VERSION, MAX_BURST, FrameType, ErrorCode, Deframer, Frame,
                                encode_frame)
 from contract.record import RECORD_BYTES, RECORD_DTYPE, decode_records
+from contract.registers import REGISTERS
 
 from . import interrupt
 from .errors import LinkTimeout, ProtocolMismatch, CommandRejected
@@ -40,6 +48,7 @@ READ_CHUNK = 4096
 #: A record this many sequence numbers (or fewer) behind the last one is stale, not a restart.
 REORDER_WINDOW = 64
 _SEQ_MOD = 1 << 32
+_COMMAND = REGISTERS["COMMAND"].address
 
 _RESPONSE = {FrameType.READ: FrameType.READ_DATA, FrameType.WRITE: FrameType.WRITE_ACK,
              FrameType.STREAM: FrameType.STREAM_ACK}
@@ -79,7 +88,8 @@ class Link:
         return {"frames_ok": self.deframer.frames_ok, "crc_errors": self.deframer.crc_errors,
                 "framing_errors": self.deframer.framing_errors,
                 **{k: self.counts[k] for k in ("bad_version", "bad_record", "stale", "unexpected",
-                                               "timeouts", "retries", "records", "faults",
+                                               "timeouts", "corrupt_replies", "retries",
+                                               "command_resends", "records", "faults",
                                                "duplicate", "out_of_order")}}
 
     # --- requests ----------------------------------------------------------------------------
@@ -88,7 +98,7 @@ class Link:
         """``count`` 32-bit words from word address ``addr`` (one burst, up to MAX_BURST)."""
         if not 1 <= count <= MAX_BURST:
             raise ValueError(f"a burst is 1..{MAX_BURST} words, not {count}")
-        frame = self.request(FrameType.READ, struct.pack("<HB", addr, count), idempotent=True)
+        frame = self.request(FrameType.READ, struct.pack("<HB", addr, count))
         if len(frame.body) != 3 + 4 * count:
             raise CommandRejected(f"READ_DATA of {len(frame.body)} bytes answers a READ of "
                                   f"{addr:#x}+{count}")
@@ -97,48 +107,60 @@ class Link:
             raise CommandRejected(f"READ_DATA for {base:#x}+{got} answers a READ of {addr:#x}+{count}")
         return list(struct.unpack_from(f"<{count}I", frame.body, 3))
 
-    def write(self, addr, words, *, idempotent):
-        """Write 32-bit ``words`` from word address ``addr``. ``idempotent``: may be resent (only
-        ``rw`` registers; a command strobe is not)."""
+    def write(self, addr, words):
+        """Write 32-bit ``words`` from word address ``addr`` (resent with its tag if need be: the
+        board does a resent write once)."""
         words = [w & 0xFFFF_FFFF for w in words]
         if not 1 <= len(words) <= MAX_BURST:
             raise ValueError(f"a burst is 1..{MAX_BURST} words, not {len(words)}")
         body = struct.pack(f"<HB{len(words)}I", addr, len(words), *words)
-        frame = self.request(FrameType.WRITE, body, idempotent=idempotent)
+        frame = self.request(FrameType.WRITE, body)
         if frame.body[:3] != body[:3]:
             raise CommandRejected(f"WRITE_ACK {frame.body.hex()} answers a WRITE of {addr:#x}")
 
     def stream(self, enable):
         """Switch the record stream on or off; returns the setting the board acknowledged."""
-        frame = self.request(FrameType.STREAM, bytes([1 if enable else 0]), idempotent=True)
+        frame = self.request(FrameType.STREAM, bytes([1 if enable else 0]))
         if len(frame.body) != 1:
             raise CommandRejected(f"STREAM_ACK with a {len(frame.body)}-byte body")
         return bool(frame.body[0] & 1)
 
-    def request(self, ftype, body, *, idempotent, timeout=None):
+    def request(self, ftype, body, *, timeout=None):
         """Send a command and return its response :class:`Frame` (READ_DATA, WRITE_ACK or
-        STREAM_ACK); ERROR responses raise, timeouts are retried if ``idempotent``."""
+        STREAM_ACK); ERROR responses raise. Resent with the same tag up to ``retries`` times
+        after a timeout (``timeout`` s, default the link's) or a spoilt frame; LinkTimeout
+        after the last attempt has timed out."""
         interrupt.check()
         ftype = FrameType(ftype)
-        attempts = 1 + (self.retries if idempotent else 0)
-        for attempt in range(attempts):
-            if attempt:
-                self.counts["retries"] += 1
-            tag = self._next_tag()
-            self._send(Frame(PROTOCOL_VERSION, ftype, tag, body))
-            self._pending_tag = tag
-            try:
-                frame = self._wait(tag, _RESPONSE[ftype], timeout)
-            finally:
-                self._pending_tag = None
-            if frame is not None:
-                return frame
-            self.counts["timeouts"] += 1
-        what = "" if idempotent else " (a command strobe: not resent)"
-        raise LinkTimeout(f"no answer to {ftype.name} from {self.transport.url} after "
-                          f"{attempts} attempt(s){what}")
+        tag = self._next_tag()
+        frame = Frame(PROTOCOL_VERSION, ftype, tag, body)
+        command = ftype is FrameType.WRITE and _covers_command(body)
+        attempts = 1 + self.retries
+        spoilt = 0
+        self._pending_tag = tag
+        try:
+            for attempt in range(attempts):
+                if attempt:
+                    self.counts["retries"] += 1
+                    self.counts["command_resends"] += command
+                self._send(frame)
+                last = attempt == attempts - 1
+                got = self._wait(tag, _RESPONSE[ftype], timeout, stop_on_spoilt=not last)
+                if isinstance(got, Frame):
+                    return got
+                if got == "spoilt":
+                    spoilt += 1
+                    self.counts["corrupt_replies"] += 1
+                else:
+                    self.counts["timeouts"] += 1
+        finally:
+            self._pending_tag = None
+        what = f" ({spoilt} ended early by a spoilt frame)" if spoilt else ""
+        raise LinkTimeout(f"no answer to {ftype.name} (tag {tag}) from {self.transport.url} "
+                          f"after {attempts} attempt(s){what}")
 
     def _next_tag(self):
+        """1..255 in turn: never the tag of the request before."""
         self._tag = self._tag % 255 + 1
         return self._tag
 
@@ -147,12 +169,15 @@ class Link:
             self.trace("tx", frame)
         self.transport.write(encode_frame(frame.type, frame.tag, frame.body))
 
-    def _wait(self, tag, rtype, timeout):
+    def _wait(self, tag, rtype, timeout, *, stop_on_spoilt):
+        """The response with ``tag``; None after the timeout; ``"spoilt"`` (if
+        ``stop_on_spoilt``) when a bad-CRC or badly framed frame arrived and no response."""
         timeout = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + timeout
         empty = reads = 0
         while True:
             reads += 1
+            spoilt = self.deframer.crc_errors + self.deframer.framing_errors
             for frame in self._receive():
                 if frame.type is FrameType.ERROR or frame.type == rtype:
                     if frame.tag != tag:
@@ -164,6 +189,8 @@ class Link:
                     return frame
                 self.counts["unexpected"] += 1
                 self._bad(f"unexpected {frame!r}")
+            if stop_on_spoilt and self.deframer.crc_errors + self.deframer.framing_errors > spoilt:
+                return "spoilt"
             if self._got_bytes:
                 empty = 0
             else:
@@ -299,3 +326,9 @@ class Link:
 
     def close(self):
         self.transport.close()
+
+
+def _covers_command(body):
+    """True if the WRITE ``body`` (addr u16, count u8, words) writes the COMMAND register."""
+    addr, count = struct.unpack_from("<HB", body)
+    return addr <= _COMMAND < addr + count

@@ -180,6 +180,15 @@ def _find_lines(command, res):
     return lines
 
 
+def _homing_line(res):
+    """The homing record's one line (:func:`host.homing.homing_text`), or None without one."""
+    homing = as_mapping(res.get("homing"))
+    if homing is None:
+        return None
+    from .homing import homing_text
+    return homing_text(homing)
+
+
 #: Per-position fields of a find and their column titles in the report's table of positions.
 _POSITION_COLUMNS = {"rates": "rate", "rate_sigmas": "rate_sigma", "samples_used": "samples_used",
                      "samples_left_out": "samples_left_out", "left_out_reasons": "left_out",
@@ -238,10 +247,14 @@ def format_result(command, result, *, counts=False):
     if "azimuth" in res:
         lines += _find_lines(command, res)
         done |= {"azimuth", "azimuth_sigma", "summary"}
-        if res.get("headings"):
-            more, keys = _positions(res)
-            lines += more
-            done |= keys
+    homing = _homing_line(res)          # one line after the summary (host.homing)
+    if homing is not None:
+        lines.append(homing)
+        done.add("homing")
+    if "azimuth" in res and res.get("headings"):
+        more, keys = _positions(res)
+        lines += more
+        done |= keys
     if res.get("gateware_check"):       # one line (host.gateware_check), the fault loudly
         from .gateware_check import summary_line
         lines.append(summary_line(res["gateware_check"]))

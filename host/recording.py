@@ -14,14 +14,16 @@ from .session import Instrument, open_session
 from .dwell import _samples
 from .cleanup import _step, finished
 from .replay import _clock_of
+from .homing import home_session
 
 _TWO_PI = 2 * math.pi
 
 
 def record(*, duration, angle=None, out, device=None, sim=False, preset=None, seed=None,
            settings=None, latitude=None, plot=None, progress=None):
-    """Raw records for ``duration`` s (bias running, platform at ``angle`` if given) to ``out``;
-    ``plot``: the input rate of each sample against time."""
+    """Raw records for ``duration`` s (bias running, platform at ``angle`` if given, homed to
+    its index first: :func:`host.homing.home_session`) to ``out``; ``plot``: the input rate of
+    each sample against time."""
     if out is None:
         raise UsageError("record needs --out FILE")
     s = open_session(device=device, sim=sim, preset=preset, seed=seed, settings=settings,
@@ -31,6 +33,7 @@ def record(*, duration, angle=None, out, device=None, sim=False, preset=None, se
         b = s.board
         b.configure(bias_turns=s.inst.turns, bias_cpr=s.inst.bias_cpr, mark_pos=0)
         b.set_platform_profile(s.inst.profile())
+        homing = home_session(s) if angle is not None else None   # before the move
         b.stream(True)
         b.bias_start()
         if angle is not None:
@@ -45,6 +48,8 @@ def record(*, duration, angle=None, out, device=None, sim=False, preset=None, se
         b.bias_stop()
         res = {"records": int(sum(len(p) for p in s.parts)), "file": os.fspath(out),
                "duration": float(duration)}
+        if homing is not None:
+            res["homing"] = homing.to_dict()
     if plot is not None:
         from .plots import plot_record
         plot_record(plot, _input_rate(s.records(), s.inst, s.clock_hz))

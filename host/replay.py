@@ -16,6 +16,7 @@ from .live_sigma import _LiveSigma
 from .find_result import _result
 from .find import _final_solve, _check_estimator
 from .gateware_check import recorded_checks, software_estimator
+from .homing import Homing
 
 _TWO_PI = 2 * math.pi
 
@@ -80,7 +81,8 @@ def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=
     res = _result(sol, ests, angles, session, coarse=c, dwells=fine, samples=smps, live=live,
                   coarse_estimates=coarse_ests,
                   board_seconds=(done or {}).get("find_duration"),
-                  gateware=recorded_checks(events))     # the live board's, as recorded
+                  gateware=recorded_checks(events),     # the live board's, as recorded
+                  homing=_homing_of(events, plan))
     if plot is not None:
         from .plots import plot_live_sigma
         plot_live_sigma(plot, live.trace, target=live.target, result=res)
@@ -122,6 +124,18 @@ def _last_find(file, header, events, dwells):
     done = next((ev for ev in events[ends[-1]:] if ev.get("type") == "result"),
                 None) if ends else None
     return [d for _, d in fine], [d for _, d in coarse], plan, done
+
+
+def _homing_of(events, plan):
+    """The :class:`host.homing.Homing` of the find whose ``fine_find`` event is ``plan``: the
+    last ``homing`` event before it (None: none, or a file from before homing)."""
+    if plan is None:
+        return None
+    i = next(i for i, ev in enumerate(events) if ev is plan)
+    ev = next((ev for ev in reversed(events[:i]) if ev.get("type") == "homing"), None)
+    if ev is None or any(f.name not in ev for f in dataclasses.fields(Homing)):
+        return None
+    return Homing.from_dict(ev)
 
 
 def _replay_live(session, fine, coarse, *, estimator, m, az0, p1, target):

@@ -20,6 +20,7 @@ from typing import Any
 
 from .dwell import Dwell
 from .estimators import RateEstimate
+from .homing import Homing
 from .live_sigma import _LiveSigma
 from .solvers import TwoPositionSolution
 
@@ -108,6 +109,8 @@ class FindResult(Mapping[str, Any]):
     coarse_azimuth: float | None = None     #: the coarse find's azimuth (bias taken as 0), rad
     coarse_positions: list[CoarsePosition] | None = None    #: the coarse find's positions
     find_duration: float | None = None      #: the whole find, first command to azimuth, s
+    #: the homing before the find (host.homing.Homing; its own duration, not in find_duration)
+    homing: Homing | None = None
     summary: str                            #: what the find did, in one line
     true_azimuth: float | None = None       #: the twin's true azimuth of the zero, rad
     error_angle: float | None = None        #: azimuth - true_azimuth, rad in [-pi, pi)
@@ -118,7 +121,7 @@ class FindResult(Mapping[str, Any]):
     #: what differs, when a position's check is "mismatch" (a fault of the board)
     gateware_fault: str | None = None
     #: the link's counters (host.cleanup._link_summary): records, frames_ok, crc_errors,
-    #: framing_errors, timeouts, retries, records_missing
+    #: framing_errors, timeouts, corrupt_replies, retries, command_resends, records_missing
     link: dict[str, int] | None = None
     #: any other keys of the dict (after all of the above in the dict), as they are
     extra: dict[str, Any] = field(default_factory=dict)
@@ -132,6 +135,8 @@ class FindResult(Mapping[str, Any]):
         out["noise"] = self.noise.to_dict()
         if self.coarse_positions is not None:
             out["coarse_positions"] = [c.to_dict() for c in self.coarse_positions]
+        if self.homing is not None:
+            out["homing"] = self.homing.to_dict()
         if self.link is not None:
             out["link"] = dict(self.link)
         out.update(self.extra)
@@ -148,6 +153,8 @@ class FindResult(Mapping[str, Any]):
                 kw[key] = [part(**dict(x)) for x in kw[key]]
         if kw.get("noise") is not None:
             kw["noise"] = NoiseSummary(**dict(kw["noise"]))
+        if kw.get("homing") is not None:
+            kw["homing"] = Homing.from_dict(dict(kw["homing"]))
         if kw.get("link") is not None:
             kw["link"] = dict(kw["link"])
         return cls(**kw, extra={k: v for k, v in d.items() if k not in names})

@@ -14,6 +14,7 @@ the gateware.
 Fault injection (tests, ``docs/faults.md``): :meth:`SimBoard.set_inputs` (e-stop and drive-fault
 input levels), :meth:`SimBoard.stall_table` (the bias motor stops without the sequencer knowing),
 :meth:`SimBoard.stall_platform` (steps go out, the platform stays),
+:meth:`SimBoard.lose_platform_index` (the platform encoder's index line Z stays low),
 :meth:`SimBoard.reset` (the board restarts: gateware state back to its reset values), and
 ``bridge_buffer`` (a USB bridge that holds only so many bytes the host has not read; more are
 dropped, as a real bridge does when the host stops reading).
@@ -29,6 +30,10 @@ from .regfile_model import RegisterFileModel
 __all__ = ["SimBoard"]
 
 _CORE_STATUS = REGISTERS["CORE_STATUS"]
+#: The platform settings that pass the motion controller's register stages (hdl/motion.py), and
+#: how many cycles before a PLAT_GO they must have been written.
+_STAGED = ("PLAT_V_MAX", "PLAT_V_APPROACH", "PLAT_ACCEL")
+_PROFILE_STAGES = 2
 _STREAM_CTRL = REGISTERS["STREAM_CTRL"]
 
 
@@ -60,6 +65,7 @@ class SimBoard:
         self._fault_prev = 0
         self._lost_at_fault = 0
         self.closed = False
+        self._profile_tick = -_PROFILE_STAGES       # tick of the last staged platform setting
         self._push_config()
 
     # --- fault injection -------------------------------------------------------------------
@@ -83,6 +89,15 @@ class SimBoard:
         if self.model.twin.fast_moves:
             raise ValueError("stall_platform needs a twin with fast_moves=False")
         self.model._platform_step = lambda tick, up: None
+
+    def lose_platform_index(self):
+        """The platform encoder's index line Z stays low from now on (a broken wire, an encoder
+        without its index): a core not yet homed never homes. Works with fast and stepped
+        moves; a :meth:`reset` wires the index again."""
+        m = self.model
+        m.plat.lose_index(m.tick)
+        if m.fast._plat_index is not None and m.fast._plat_index > m.tick:
+            m.fast._plat_index = None       # an index a fast move was still to reach
 
     def reset(self):
         """The board restarts (reset button, power glitch): a fresh instrument model of the same
@@ -189,11 +204,18 @@ class SimBoard:
             return getattr(self.link, name[5:].lower())
         if name == "LINK_ERROR_RESPONSES":
             return self.link.error_responses
+        if name == "LINK_RESENDS":
+            return self.link.resends
         if name in ("LINK_UART_ERRORS", "LINK_BUSY_DROPS"):
             return 0
         return self.model.status(name)
 
     def _on_command(self, reg, bits):
+        if bits & Command.PLAT_GO and self.model.tick - self._profile_tick < _PROFILE_STAGES:
+            # The motion controller's velocity settings pass two register stages and must be
+            # stable from two cycles before PLAT_GO; a host's next request always comes later
+            # on a board's link, but here the requests are executed in the same cycle.
+            self.run_for(_PROFILE_STAGES - (self.model.tick - self._profile_tick))
         self.model.command(Command(bits & sum(Command)))
         self._faults()
 
@@ -201,6 +223,8 @@ class SimBoard:
         if reg.name == "STREAM_CTRL":
             self._drain()
         else:
+            if reg.name in _STAGED:
+                self._profile_tick = self.model.tick
             self.model.configure(reg.name, self.regfile[reg.name])
 
     def _push_config(self):

@@ -277,6 +277,8 @@ class InstrumentModel:
         state, so the fault or stop acts on it as in the gateware."""
         plat = self.plat
         removed = plat.truncate(self.tick)
+        if self.fast._plat_index is not None and self.fast._plat_index > self.tick + 1:
+            self.fast._plat_index = None        # an index the cut move no longer reaches
         issued = abs(self._vmove[1]) - removed
         if self.twin.move_ends:
             self.twin.move_ends[-1] = self.tick / self.clock_hz
@@ -301,17 +303,22 @@ class InstrumentModel:
         m.x["position"] = self._plat_count
         m._unsettled = 2
 
+    def _plat_index_before(self, x):
+        """The pin tick of the platform's first index if it is before pin tick ``x``, else None
+        (the fast core may hold an entry still to come: a record latched during a fast move)."""
+        e = self.fast._plat_index
+        if e is None:
+            e = self.plat.first_index_entry(self.fast.t_en["plat"])
+        if e is None or e >= x:
+            return None
+        self.fast._plat_index = e
+        return e
+
     def _core_plat_count(self, cycle):
         """The core's platform count in ``cycle`` (relative to the first index once homed)."""
         x = cycle - self.fast.lat["plat"]
         pos = self.plat.position(x)
-        e = self.fast._plat_index
-        if e is None:
-            e = self.plat.first_index_entry(self.fast.t_en["plat"])
-            if e is not None and e < x:
-                self.fast._plat_index = e
-            else:
-                e = None
+        e = self._plat_index_before(x)
         if e is not None:
             return _signed(pos - self.plat.position(e), 32)
         return _signed(self.fast.params.plat_init + pos - self.plat.position(0), 32)
@@ -404,8 +411,9 @@ class InstrumentModel:
         if name == "SEQ":
             return fc.marks & 0xFFFF_FFFF
         if name == "CORE_STATUS":           # no decoder errors in the twin; the FIFO is sim.board's
+            homed = self._plat_index_before(t - fc.lat["plat"]) is not None
             return REGISTERS["CORE_STATUS"].pack(index_seen=int(fc.index_tick is not None),
-                                                 plat_homed=int(fc._plat_index is not None))
+                                                 plat_homed=int(homed))
         if not fc._started or t <= fc._quiet():
             return 0
         if name == "RLG_COUNT":

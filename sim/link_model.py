@@ -1,6 +1,10 @@
 """Model of the board's protocol engine (:class:`hdl.link.Link`): the same frames in give the
 same response bytes out and the same counters. Commands are executed at once (the model has no
-notion of the gateware's busy time)."""
+notion of the gateware's busy time).
+
+Resends: the tag of the last command executed (not answered with an ERROR) is kept
+(``last_tag``, 0 at reset); a WRITE with that tag is acknowledged without its register writes and
+counted (``resends``)."""
 
 import struct
 
@@ -20,6 +24,8 @@ class LinkModel:
         self.regs = regs
         self.deframer = Deframer()
         self.error_responses = 0
+        self.resends = 0
+        self.last_tag = 0
 
     # counters with the gateware's names
     @property
@@ -45,6 +51,7 @@ class LinkModel:
         length = len(frame.body) + 5
         body = frame.body
         ftype = int(frame.type)
+        resend = frame.tag == self.last_tag
 
         def error(code):
             self.error_responses += 1
@@ -64,10 +71,14 @@ class LinkModel:
             if base + count > self.regs.size:
                 return error(ErrorCode.BAD_ADDRESS)
             head = struct.pack("<HB", base, count)
+            self.last_tag = frame.tag
             if ftype == FrameType.READ:
                 words = [self.regfile.read_word(base + k) for k in range(count)]
                 return encode_frame(FrameType.READ_DATA, frame.tag,
                                     head + struct.pack(f"<{count}I", *words))
+            if resend:
+                self.resends += 1
+                return encode_frame(FrameType.WRITE_ACK, frame.tag, head)
             words = struct.unpack_from(f"<{count}I", body, 3)
             for k, word in enumerate(words):
                 self.regfile.write_word(base + k, word)
@@ -75,6 +86,7 @@ class LinkModel:
         if ftype == FrameType.STREAM:
             if length != 6:
                 return error(ErrorCode.BAD_LENGTH)
+            self.last_tag = frame.tag
             self.regfile.write_word(self.regs["STREAM_CTRL"].address, body[0] & 1)
             return encode_frame(FrameType.STREAM_ACK, frame.tag, bytes([body[0] & 1]))
         return error(ErrorCode.UNKNOWN_COMMAND)

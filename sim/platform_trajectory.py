@@ -23,6 +23,7 @@ class PlatformTrajectory:
         self._starts = []               # first tick of each chunk
         self._n = 0
         self.index_entries = []         # ticks at which the position enters the index state
+        self.index_wired = True         # False: the index line Z stays low (a lost index)
 
     def add_step(self, tick, up):
         """A counted step (rising ``plat_step`` with ``plat_en``, not stalled) seen in cycle
@@ -53,7 +54,8 @@ class PlatformTrajectory:
         pos = pis >> 32
         old = np.concatenate([[start >> 32], pos[:-1]])
         hits = np.nonzero((pos != old) & ((pos & mask) == idx))[0]
-        self.index_entries.extend((ticks[hits] + 1).tolist())
+        if self.index_wired:
+            self.index_entries.extend((ticks[hits] + 1).tolist())
         self._chunks_t.append(ticks)
         self._chunks_pi.append(pis)
         self._starts.append(int(ticks[0]))
@@ -100,7 +102,13 @@ class PlatformTrajectory:
         return self.pi(t) >> 32
 
     def pins(self, t):
-        return self.params.plat_pins(self.pi(t))
+        a, b, z = self.params.plat_pins(self.pi(t))
+        return a, b, z if self.index_wired else 0
+
+    def lose_index(self, tick):
+        """The index line stays low from cycle ``tick`` on: no index entry after it."""
+        self.index_wired = False
+        self.index_entries = [t for t in self.index_entries if t <= tick]
 
     def first_index_entry(self, t0):
         """First tick >= ``t0`` at which the position enters the index state, or None."""

@@ -100,12 +100,14 @@ class TwinSetup:
         """True input rate (rad/s) about the sensitive axis at the given ticks (numpy array)."""
         t = np.asarray(ticks, dtype=np.float64) / clock_hz
         pis = np.array([plat.pi(int(k)) for k in ticks], dtype=np.float64)
-        angle = pis / PLAT_ONE * (2 * math.pi / self.plat_counts_per_rev)
+        # the platform angle from its index (the instrument's zero, the core's count 0 once homed)
+        angle = (pis / PLAT_ONE - self.emulator.plat_index_pos) * (2 * math.pi
+                                                                    / self.plat_counts_per_rev)
         heading = self.platform.heading(t, angle, self.move_ends)
         return np.array([self.preset.site.earth_rate(h) for h in np.atleast_1d(heading)])
 
     def true_zero_azimuth(self):
-        """The true azimuth of the platform's zero (encoder position 0), rad."""
+        """The true azimuth of the platform's zero (its index: the core's count 0 once homed), rad."""
         return self.preset.site.zero_azimuth
 
 
@@ -135,7 +137,8 @@ def build_setup(preset="paper", *, seed=None, overrides=None, fast_moves=True):
         quad_skew=round(r.quad_skew * ONE),
         theta0=int(rng.integers(0, 1 << 62)) << 2,
         phi0=0,
-        pi0=PLAT_ONE // 2,
+        # the middle of the power-on count, ``platform.start_angle`` from the index
+        pi0=round((pl.index_pos + pl.start_counts) * PLAT_ONE) + PLAT_ONE // 2,
         ripple=ripple_offsets(tb, clock_hz=clock),
     )
     ident = {

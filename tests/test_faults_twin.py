@@ -202,7 +202,8 @@ def test_stalled_platform_is_a_following_error():
 
 @pytest.mark.parametrize("when", ["dwell", "move"])
 def test_board_reset_while_the_host_runs(inject, when, tmp_path, capsys):
-    cond = in_dwell(20) if when == "dwell" else moving
+    # "move": a move of the find, after homing (tests/test_homing.py resets in a homing move)
+    cond = in_dwell(20) if when == "dwell" else lambda b: moving(b) and b.model.records_latched
     made = inject(cond, lambda b: b.reset(), fast_moves=when == "dwell")
     out = tmp_path / "reset.nfr"
     assert main(["find", "--sim", "--seed", "7", "--east", "42.75", "--out", str(out)]) == \

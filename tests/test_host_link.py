@@ -52,7 +52,7 @@ def test_read_write_round_trip():
     link = link_to(board)
     assert link.read(REGISTERS["MAGIC"].address) == [MAGIC]
     addr = REGISTERS["PLAT_TARGET"].address
-    link.write(addr, [0xFFFF_FFFE], idempotent=True)
+    link.write(addr, [0xFFFF_FFFE])
     assert board.regfile["PLAT_TARGET"] == 0xFFFF_FFFE
     assert link.read(addr) == [0xFFFF_FFFE]
     assert link.stream(True) is True and board.regfile["STREAM_CTRL"] == 1
@@ -80,38 +80,68 @@ def test_garbage_and_corrupt_frames_are_skipped_and_counted():
     assert c["framing_errors"] == 3 and c["crc_errors"] == 0 and c["retries"] == 0
 
 
-def test_corrupt_response_of_a_read_is_retried():
+def test_corrupt_response_of_a_read_is_resent_at_once():
+    """A response with a bad CRC: the request goes again with its tag, without a timeout."""
     board = FakeBoard()
-    link = link_to(board)
+    tags = []
+    link = link_to(board, trace=lambda d, f: d == "tx" and tags.append(f.tag))
     board.corrupt_responses = 1
     assert link.read(0) == [MAGIC]
     c = link.counters
-    assert c["crc_errors"] == 1 and c["retries"] == 1 and c["timeouts"] == 1
+    assert c["crc_errors"] == 1 and c["retries"] == 1 and c["corrupt_replies"] == 1
+    assert c["timeouts"] == 0 and tags == [1, 1]
     assert board.link.frames_ok == 2
 
 
-def test_lost_answer_to_a_command_strobe_is_not_resent():
+def test_lost_answer_to_a_command_strobe_is_resent_and_done_once():
+    """The WRITE_ACK of BIAS_START is lost: the host resends it with its tag, the board
+    acknowledges the resend without starting the table a second time."""
     board = FakeBoard()
-    link = link_to(board)
+    starts = []
+    command = board.regfile.on_command
+    board.regfile.on_command = lambda reg, bits: (starts.append(bits), command(reg, bits))
+    tags = []
+    link = link_to(board, trace=lambda d, f: d == "tx" and tags.append(f.tag))
     board.drop_responses = 1
-    with pytest.raises(LinkTimeout) as exc:
-        link.write(REGISTERS["COMMAND"].address, [int(Command.BIAS_START)], idempotent=False)
-    assert "not resent" in str(exc.value)
-    assert board.link.frames_ok == 1          # the board got the command exactly once
-    assert link.counters["retries"] == 0
+    link.write(REGISTERS["COMMAND"].address, [int(Command.BIAS_START)])
+    assert starts == [int(Command.BIAS_START)]
+    assert board.link.frames_ok == 2 and board.link.resends == 1 and tags == [1, 1]
+    c = link.counters
+    assert c["retries"] == 1 and c["command_resends"] == 1 and c["timeouts"] == 1
+    # the next command (a new tag) is done again
+    link.write(REGISTERS["COMMAND"].address, [int(Command.BIAS_STOP)])
+    assert starts == [int(Command.BIAS_START), int(Command.BIAS_STOP)]
+    assert board.link.resends == 1
 
 
 def test_persistent_silence_gives_up_after_the_retries():
     dev = Scripted(lambda frame: b"")
     link = link_to(dev, retries=3)
-    with pytest.raises(LinkTimeout):
+    with pytest.raises(LinkTimeout, match="after 4 attempt"):
         link.read(0)
-    assert len(dev.got) == 4 and len({f.tag for f in dev.got}) == 4
+    assert len(dev.got) == 4 and {f.tag for f in dev.got} == {1}
+    assert link.counters["timeouts"] == 4 and link.counters["retries"] == 3
+
+
+def test_only_spoilt_frames_give_up_after_a_full_last_wait():
+    """Every answer arrives spoilt: each ends its wait at once but the last, which waits its
+    timeout (an answer to any attempt would still do)."""
+    def respond(frame):
+        bad = bytearray(read_data(frame, [MAGIC]))
+        bad[4] ^= 0x01
+        return bytes(bad)
+
+    dev = Scripted(respond)
+    link = link_to(dev, retries=2)
+    with pytest.raises(LinkTimeout, match="3 attempt.*2 ended early by a spoilt frame"):
+        link.read(0)
+    c = link.counters
+    assert len(dev.got) == 3 and c["corrupt_replies"] == 2 and c["timeouts"] == 1
 
 
 def test_late_answer_is_stale_not_taken_for_the_next_one():
-    """The device answers each READ only when the next one arrives (so the first times out):
-    the late answer carries the old tag and must not be taken as the answer to the retry."""
+    """The device answers each READ only when the next request arrives: the late answer to a
+    request carries its tag and must not be taken as the answer to the next one."""
     held = []
 
     def respond(frame):
@@ -122,9 +152,11 @@ def test_late_answer_is_stale_not_taken_for_the_next_one():
 
     dev = Scripted(respond)
     link = link_to(dev, retries=1)
-    with pytest.raises(LinkTimeout):
-        link.read(0)              # tag 1: silent; the retry (tag 2) brings tag 1's late answer
-    assert link.counters["stale"] == 1
+    assert link.read(0) == [1000]  # tag 1: silent; its resend (tag 1) brings the late answer
+    assert link.counters["stale"] == 0
+    # tag 2 brings tag 1's second answer (stale), then its own resend brings its answer
+    assert link.read(0) == [2000]
+    assert link.counters["timeouts"] == 2 and link.counters["stale"] == 1
 
 
 def test_records_and_faults_are_queued_apart_from_responses():
@@ -165,7 +197,7 @@ def test_record_dtype_covers_every_field():
 
 
 def test_board_of_another_protocol_version():
-    dev = Scripted(lambda frame: read_data(frame, [MAGIC], version=2))
+    dev = Scripted(lambda frame: read_data(frame, [MAGIC], version=PROTOCOL_VERSION + 1))
     with pytest.raises(ProtocolMismatch):
         link_to(dev).read(0)
     # a board that refuses our version with BAD_VERSION
@@ -209,7 +241,7 @@ def test_lost_answer_while_records_stream_still_times_out():
     board = FakeBoard(rev_time=0.001, idle_limit=0.01)
     link = link_to(board)
     link.stream(True)
-    link.write(REGISTERS["COMMAND"].address, [int(Command.BIAS_START)], idempotent=False)
+    link.write(REGISTERS["COMMAND"].address, [int(Command.BIAS_START)])
     board.drop_responses = 1
     assert link.read(0) == [MAGIC]
     assert link.counters["retries"] == 1 and link.pending_records > 0

@@ -184,7 +184,7 @@ class FakeBoard:
             "FAULT_STATUS": self._fault_status(),
             "LINK_FRAMES_OK": self.link.frames_ok, "LINK_CRC_ERRORS": self.link.crc_errors,
             "LINK_FRAMING_ERRORS": self.link.framing_errors,
-            "LINK_ERROR_RESPONSES": self.link.error_responses,
+            "LINK_ERROR_RESPONSES": self.link.error_responses, "LINK_RESENDS": self.link.resends,
             "ACC_FIRST_SEQ": self.acc_first_seq,
         }
         if self.acc_out is not None:

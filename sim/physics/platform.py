@@ -36,6 +36,10 @@ class PlatformParams:
     encoder_cpr_log2: int = _f(21, "1")
     #: Encoder position (counts within a revolution) at which the index is high.
     index_pos: int = _f(0, "count")
+    #: Platform angle from the index at power-on, rad, in the direction the encoder counts up
+    #: (0: standing on the index, which the core does not take as seen: it homes on the index's
+    #: rising edge after start-up).
+    start_angle: float = _f(0.0, "deg")
     #: Graduation error harmonics as (harmonic, amplitude rad, phase rad):
     #: error(a) = sum amplitude * sin(harmonic * a + phase).
     graduation: tuple = _f((), "harmonics")
@@ -53,6 +57,8 @@ class PlatformParams:
             raise ValueError("encoder_cpr_log2 must be 1..30")
         if not 0 <= self.index_pos < self.counts_per_rev:
             raise ValueError("index_pos must be within one revolution of counts")
+        if not 0.0 <= self.start_angle <= 2.0 * math.pi + 1e-12:
+            raise ValueError("start_angle must be within 0 .. 360 degrees")
         if not (self.settle_time_constant > 0 and self.settle_frequency >= 0):
             raise ValueError("settle_time_constant must be > 0 and settle_frequency >= 0")
         grad = tuple(tuple(float(x) for x in h) for h in self.graduation)
@@ -69,6 +75,12 @@ class PlatformParams:
     def counts_per_rev(self):
         """Encoder counts per platform revolution."""
         return 1 << self.encoder_cpr_log2
+
+    @property
+    def start_counts(self):
+        """The power-on position, encoder counts from the index (``start_angle``), in
+        [0, counts per revolution)."""
+        return self.start_angle / (2.0 * math.pi) * self.counts_per_rev % self.counts_per_rev
 
     @property
     def counts_per_step(self):

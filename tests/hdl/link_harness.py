@@ -44,7 +44,8 @@ class LinkHarness(wiring.Component):
         ]
         counters = {"LINK_FRAMES_OK": link.frames_ok, "LINK_CRC_ERRORS": link.crc_errors,
                     "LINK_FRAMING_ERRORS": link.framing_errors,
-                    "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops}
+                    "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops,
+                    "LINK_RESENDS": link.resends}
         for reg in REGISTERS:
             if reg.access is Access.RO:
                 value = counters.get(reg.name, ro_value(reg))

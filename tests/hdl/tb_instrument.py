@@ -8,7 +8,8 @@ import struct
 import cocotb
 from cocotb.triggers import Timer, RisingEdge
 
-from contract.protocol import FrameType, Deframer, read_command, write_command, stream_command
+from contract.protocol import (FrameType, Deframer, read_command, write_command, stream_command,
+                               PROTOCOL_VERSION)
 from contract.record import decode_record
 from contract.registers import REGISTERS, MAGIC, GATEWARE_VERSION, Command, FaultBit
 from contract.states import SeqState, MotionState, MOT_CAUSE_ESTOP
@@ -167,7 +168,7 @@ async def identify(dut):
     tb = BoardTB(dut)
     await tb.start()
     assert await tb.read("MAGIC") == MAGIC
-    assert await tb.read("PROTOCOL_VERSION") == 1
+    assert await tb.read("PROTOCOL_VERSION") == PROTOCOL_VERSION
     assert await tb.read("GATEWARE_VERSION") == GATEWARE_VERSION
     assert await tb.read("BUILD_HASH") == PARAMS.build_hash
     assert await tb.read("CLOCK_HZ") == PARAMS.clock_hz

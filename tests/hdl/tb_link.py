@@ -33,7 +33,7 @@ class LinkTB(ClockedTB):
         dut.fault_status.value = 0
         self.tx = StreamMonitor(self, "tx", lambda v: v)
         self.counters = {"LINK_FRAMES_OK": 0, "LINK_CRC_ERRORS": 0, "LINK_FRAMING_ERRORS": 0,
-                         "LINK_ERROR_RESPONSES": 0, "LINK_BUSY_DROPS": 0}
+                         "LINK_ERROR_RESPONSES": 0, "LINK_BUSY_DROPS": 0, "LINK_RESENDS": 0}
         self.regfile = RegisterFileModel(self._status)
         self.model = LinkModel(self.regfile)
 
@@ -42,12 +42,29 @@ class LinkTB(ClockedTB):
             m = self.model
             return {"LINK_FRAMES_OK": m.frames_ok, "LINK_CRC_ERRORS": m.crc_errors,
                     "LINK_FRAMING_ERRORS": m.framing_errors,
-                    "LINK_ERROR_RESPONSES": m.error_responses, "LINK_BUSY_DROPS": 0}[reg.name]
+                    "LINK_ERROR_RESPONSES": m.error_responses, "LINK_BUSY_DROPS": 0,
+                    "LINK_RESENDS": m.resends}[reg.name]
         return ro_value(reg)
 
     async def start(self):
         await super().start()
         cocotb.start_soon(self.tx.run())
+
+    def watch_commands(self):
+        """Start a monitor of the COMMAND strobes; returns the list it fills with (tick, bits)
+        of every cycle in which some bit is high."""
+        seen = []
+
+        async def watch():
+            while True:
+                await RisingEdge(self.dut.clk)
+                await ReadOnly()
+                bits = int(self.dut.command.value)
+                if bits:
+                    seen.append((self.tick_now(), bits))
+
+        cocotb.start_soon(watch())
+        return seen
 
     async def send(self, data, gap=0):
         """Bytes into the receive stream, one per cycle plus ``gap`` idle cycles."""
@@ -90,12 +107,12 @@ async def read_write_registers(dut):
     for i in range(150):
         reg = rng.choice(RW)
         words = [rng.getrandbits(32) for _ in range(reg.words)]
-        await tb.transact(write_command(i, reg.address, words))
-        await tb.transact(read_command(i + 1, reg.address, reg.words))
+        await tb.transact(write_command(2 * i % 255 + 1, reg.address, words))
+        await tb.transact(read_command((2 * i + 1) % 255 + 1, reg.address, reg.words))
     for i in range(60):                       # bursts over arbitrary ranges (ro, rw, cmd mixed)
         count = rng.randint(1, MAX_BURST)
         base = rng.randint(0, REGISTERS.size - count)
-        await tb.transact(read_command(i, base, count))
+        await tb.transact(read_command(i + 1, base, count))
     # what was written reads back (the model and RTL agree on it anyway; this checks the model)
     reg = REGISTERS["PLAT_TARGET"]
     await tb.transact(write_command(7, reg.address, [0xDEADBEEF]))
@@ -108,20 +125,44 @@ async def commands_pulse(dut):
     """A write to COMMAND pulses the written bits for exactly one cycle."""
     tb = LinkTB(dut)
     await tb.start()
-    seen = []
-
-    async def watch():
-        while True:
-            await RisingEdge(dut.clk)
-            await ReadOnly()
-            v = int(dut.command.value)
-            if v:
-                seen.append((tb.tick_now(), v))
-
-    cocotb.start_soon(watch())
+    seen = tb.watch_commands()
     await tb.transact(write_command(3, REGISTERS["COMMAND"].address, [0x45]))
     assert len(seen) == 1 and seen[0][1] == 0x45, seen
     await tb.transact(read_command(4, REGISTERS["COMMAND"].address, 1))   # reads 0
+
+
+@cocotb.test()
+async def resent_command_is_done_once(dut):
+    """A COMMAND write sent twice with one tag (its WRITE_ACK lost): two acks, one strobe, the
+    resend counted; the same write with a new tag strobes again; a READ and a STREAM with a
+    repeated tag are done again. Byte for byte as the model."""
+    tb = LinkTB(dut)
+    await tb.start()
+    strobes = tb.watch_commands()
+
+    def seen():
+        return [bits for _, bits in strobes]
+
+    cmd = REGISTERS["COMMAND"].address
+    first = await tb.transact(write_command(9, cmd, [0x05]))
+    again = await tb.transact(write_command(9, cmd, [0x05]))
+    assert again == first and Deframer().feed(again)[0].type == FrameType.WRITE_ACK
+    assert seen() == [0x05] and tb.model.resends == 1
+    await tb.transact(write_command(10, cmd, [0x05]))
+    assert seen() == [0x05, 0x05] and tb.model.resends == 1
+    # a resent burst write leaves the registers as the first wrote them
+    reg = REGISTERS["PLAT_TARGET"]
+    await tb.transact(write_command(11, reg.address, [0x1234]))
+    await tb.transact(write_command(12, reg.address, [0x5678]))
+    await tb.transact(write_command(12, reg.address, [0x9ABC]))       # taken for a resend
+    got = Deframer().feed(await tb.transact(read_command(13, reg.address, 1)))
+    assert got[0].body[3:] == struct.pack("<I", 0x5678)
+    await tb.transact(read_command(13, reg.address, 1))              # reads are done again
+    await tb.transact(stream_command(14, False))
+    await tb.transact(stream_command(14, False))
+    frames = Deframer().feed(await tb.transact(read_command(15, REGISTERS["LINK_RESENDS"].address)))
+    assert struct.unpack("<I", frames[0].body[3:])[0] == 2 == tb.model.resends
+    assert seen() == [0x05, 0x05]
 
 
 @cocotb.test()
@@ -181,7 +222,7 @@ async def ten_thousand_bad_frames(dut):
     reg = REGISTERS["PLAT_TARGET"]
     kinds = [0] * 7
     for i in range(10_000):
-        good = write_command(i & 0xFF, reg.address, [rng.getrandbits(32)])
+        good = write_command(i % 255 + 1, reg.address, [rng.getrandbits(32)])
         bad, kind = corrupt(rng, good)
         kinds[kind] += 1
         await tb.transact(bad, idle=5 if kind != 0 else 60)
@@ -195,7 +236,8 @@ async def ten_thousand_bad_frames(dut):
     dut._log.info("kinds %s; frames ok %d, crc errors %d, framing errors %d, errors %d", kinds,
                   m.frames_ok, m.crc_errors, m.framing_errors, m.error_responses)
     assert m.crc_errors + m.framing_errors >= 0.8 * sum(kinds[1:])
-    assert int(dut.link.deframer.busy_drops.value) == 0
+    busy = Deframer().feed(await tb.transact(read_command(2, REGISTERS["LINK_BUSY_DROPS"].address)))
+    assert struct.unpack("<I", busy[0].body[3:])[0] == 0     # a register: only ports are visible
 
 
 @cocotb.test()
