@@ -209,12 +209,12 @@ def open_session(*, device: str | None = None, sim: bool = False,
             raise UsageError(f"the twin cannot be built from this preset: {exc}",
                              hint="check the --preset and --set values (docs/presets.md)") from None
         the_preset = dev.model.twin.preset
-        board = open_board(device=dev)
         truth = {"true_azimuth": dev.model.twin.true_zero_azimuth(),
                  "true_latitude": the_preset.site.latitude}
         if latitude is None:
             latitude = the_preset.site.latitude
         latitude = _check_latitude(latitude)
+        board = open_board(device=dev)
     else:
         the_preset = load_preset(preset or "paper", overrides)
         if latitude is None:
@@ -222,15 +222,19 @@ def open_session(*, device: str | None = None, sim: bool = False,
                              hint="give it in degrees, e.g. --latitude 28.2 (north positive)")
         latitude = _check_latitude(latitude)
         board = open_board(device)
-    inst = Instrument.from_preset(the_preset, arw=arw)
-    writer = None
-    if out is not None:
-        from .datafile import DataWriter
-        conf = {"command_line": COMMAND_LINE.get(), **(config(inst) if config else {})}
-        writer = DataWriter(out, command=command, preset=the_preset.to_dict(),
-                            board=board.status() if hasattr(board, "status") else None,
-                            latitude=latitude, metadata={"truth": truth} if truth else None,
-                            config=conf)
+    try:                    # the board is closed again if the rest fails (a data file, say)
+        inst = Instrument.from_preset(the_preset, arw=arw)
+        writer = None
+        if out is not None:
+            from .datafile import DataWriter
+            conf = {"command_line": COMMAND_LINE.get(), **(config(inst) if config else {})}
+            writer = DataWriter(out, command=command, preset=the_preset.to_dict(),
+                                board=board.status() if hasattr(board, "status") else None,
+                                latitude=latitude, metadata={"truth": truth} if truth else None,
+                                config=conf)
+    except BaseException:
+        board.close()
+        raise
     return Session(board, inst, latitude=latitude, truth=truth, writer=writer, progress=progress)
 
 

@@ -342,3 +342,24 @@ def test_fuzz_frame_decoder_raises_only_documented_errors(seed, extra, cuts, req
     back = (-np.diff(recs["seq"].astype(np.int64))) % (1 << 32)
     assert np.all((back == 0) | (back > 64)) and not np.any(back == 0)   # no stale record kept
     assert len(recs) * (RECORD_BYTES + 6) <= len(blob)
+
+
+def test_a_data_file_that_cannot_be_made_closes_the_board(monkeypatch, tmp_path):
+    """The board is opened before the data file; a data file that cannot be created (its folder
+    is a file) fails the session clearly and closes the board again."""
+    import host.session as session_module
+    opened = []
+    real_open_board = session_module.open_board
+
+    def open_board(*args, **kw):
+        opened.append(real_open_board(*args, **kw))
+        return opened[-1]
+
+    monkeypatch.setattr(session_module, "open_board", open_board)
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    with pytest.raises(NfError):
+        procedures.open_session(sim=True, seed=1, out=blocker / "run.nfr")
+    assert len(opened) == 1
+    with pytest.raises(LinkLost, match="closed"):      # closed: nothing reaches the board
+        opened[0].read_reg("MAGIC")
