@@ -10,7 +10,7 @@ the UART line and a stall of the chip's USB side, between the chip and the board
 * a stall: from ``stall_at`` for ``stall_time`` seconds of *board* time (``clock()``, s; the
   twin runs only while the host reads, so wall time says nothing of what the board sent), the
   chip passes no bytes. The board keeps sending: the chip's receive buffer keeps the first
-  ``rx_buffer`` bytes (:data:`RX_BUFFER`: FT231X 512, FT2232H 4096 per channel) and drops the
+  ``rx_buffer`` bytes (:data:`contract.link_budget.BRIDGE_RX_BUFFER`: FT231X 512, FT2232H 4096) and drops the
   rest (``rx_dropped``), as a chip without flow control does; it gives them to the host when the
   stall ends. Bytes the host writes meanwhile are lost (``tx_dropped``): no OUT transfer
   reaches the chip either.
@@ -21,10 +21,9 @@ Counters: ``corrupted_to_board``, ``corrupted_to_host`` (bytes), ``rx_dropped``,
 
 import numpy as np
 
-__all__ = ["FaultyLine", "RX_BUFFER", "board_clock"]
+from contract.link_budget import BRIDGE_RX_BUFFER
 
-#: Receive buffer (UART to USB) of each emulated chip, bytes (the chips' datasheets).
-RX_BUFFER = {"ft231x": 512, "ft2232h": 4096}
+__all__ = ["FaultyLine", "board_clock"]
 #: Bytes asked of the board per read during a stall (all it has pending).
 _DRAIN = 1 << 16
 
@@ -42,7 +41,7 @@ class FaultyLine:
     (default :func:`board_clock` of ``device``)."""
 
     def __init__(self, device, *, byte_error_rate=0.0, seed=0, stall_at=None, stall_time=1.0,
-                 rx_buffer=RX_BUFFER["ft231x"], clock=None):
+                 rx_buffer=BRIDGE_RX_BUFFER["ft231x"], clock=None):
         if not 0.0 <= byte_error_rate <= 1.0:
             raise ValueError(f"byte_error_rate {byte_error_rate} is not a probability")
         self.device = device
