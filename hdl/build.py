@@ -35,8 +35,8 @@ from .pins import (BOARDS, Board, SIGNALS, COLUMNS, CONSTRAINTS, PinRow, load_pi
                    check_pinout, pinout_resources)
 from .toolchain import (YOWASP_TOOLS, OTHER_TOOLS, NEXTPNR_REPORT, NEXTPNR_OPTS, YOSYS_AFTER_READ,
                         tool_environment, tool_version, script_lines, run_lines)
-from .build_report import (PACKAGES, device_name, fmax_of, pick_clock, utilization, yosys_cells,
-                           netlist_evidence, format_report)
+from .build_report import (PACKAGES, git_source, device_name, fmax_of, pick_clock, utilization,
+                           yosys_cells, netlist_evidence, format_report)
 
 __all__ = ["BOARDS", "SIGNALS", "PinRow", "load_pinout", "check_pinout", "pinout_resources",
            "build", "main"]
@@ -257,6 +257,7 @@ def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
         "bitstream_sha256": (hashlib.sha256(bitstream.read_bytes()).hexdigest()
                              if bitstream.exists() else None),
         "build_hash": build_hash,
+        "git_commit": git_source(Path(__file__).resolve().parent.parent),
         "toolchain_error": None if error is None else f"exit status {error.returncode}",
         "build_time_s": round(t2 - t0, 1),
         "toolchain_time_s": round(t2 - t1, 1),
