@@ -41,8 +41,8 @@ find: install
 	$(VENV)/bin/nf-host find --sim $(ARGS)
 
 ## the benchmark report (paper reproduction, targets, gateware, speed) in bench/results/ (not in
-## make test; about 13 min on 2 cores, with both boards' instrument bitstreams):
-## make bench [ARGS="--quick" | ARGS="--make-test-log FILE"]
+## make test; about an hour on 2 cores, with both boards' instrument and self-test bitstreams):
+## make bench [ARGS="--quick" | ARGS="--make-test-log FILE" | ARGS="--only-gateware"]
 bench: install
 	$(PY) -m bench --build-instrument $(ARGS)
 

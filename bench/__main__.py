@@ -4,10 +4,12 @@ every run's raw result in runs.json).
 Options: ``--quick`` (a few runs of each, to check the bench itself), ``--jobs N`` (processes,
 default min(2, CPUs)), ``--out DIR``, ``--no-build`` (do not build missing bring-up
 bitstreams), ``--build-instrument`` (build the instrument variant too, into
-build/bench/), ``--make-test-log FILE`` (a saved log of ``make test`` for its wall time).
+build/bench/), ``--make-test-log FILE`` (a saved log of ``make test`` for its wall time),
+``--only-gateware`` (regenerate only the gateware section, keeping the rest of the last report).
 """
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -38,9 +40,14 @@ def main(argv=None):
     ap.add_argument("--make-test-log", type=Path, default=None)
     ap.add_argument("--no-rtl", action="store_true",
                     help="skip the gateware-in-the-loop find (Verilator, about 3 min)")
+    ap.add_argument("--only-gateware", action="store_true",
+                    help="rebuild/re-read the bitstream reports and rewrite section 3 of the "
+                         "last report only (the twin runs of a full report take about an hour)")
     args = ap.parse_args(argv)
     os.chdir(ROOT)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.only_gateware:
+        return only_gateware(args)
     jobs = args.jobs or min(2, os.cpu_count() or 1)
     config = paper.QUICK if args.quick else paper.FULL
     t0 = time.monotonic()
@@ -102,6 +109,33 @@ def main(argv=None):
     say(f"wrote {args.out / 'report.md'}")
     for t in analysis["targets"] + out["heading"]["targets"]:
         print(f"  {'MET ' if t['met'] else 'MISS'} {t['name']}: {t['value']}")
+    return 0
+
+
+def only_gateware(args, root=ROOT):
+    """Section 3 of the report in ``args.out`` made again from the bitstream builds under
+    ``root``, the other sections kept as the last full run wrote them."""
+    path = args.out / "report.json"
+    try:
+        last = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        print(f"--only-gateware needs a full report first ({path}: {exc}); run make bench",
+              file=sys.stderr)
+        return 2
+    gw = gateware.collect(root, build_missing=not args.no_build,
+                          build_instrument=args.build_instrument)
+    git = machine.git_info(root)
+    stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    gw["regenerated"] = (f"`python -m bench --only-gateware` at {stamp}, commit "
+                         f"`{(git['commit'] or '?')[:12]}`{' (dirty)' if git['dirty'] else ''}")
+    last["gateware"] = gw
+    report.write(last, args.out)
+    print(f"wrote section 3 of {args.out / 'report.md'}")
+    for b in gw["builds"]:
+        print(f"  {b['board']} {b['variant']}: {b['fmax_mhz']} MHz (seed {b['nextpnr_seed']}), "
+              f"{b['luts_used']}/{b['luts_total']} LUTs")
+    for m in gw["missing"]:
+        print(f"  missing: {m}")
     return 0
 
 

@@ -1,10 +1,12 @@
-"""Gateware figures for the report: utilisation and Fmax from the bitstream builds' report.json
-(:func:`hdl.build.build`), building the bring-up variants first where no report exists.
+"""Gateware figures for the report: utilisation, Fmax and seed from the bitstream builds'
+report.json (:func:`hdl.build.build`), building the bring-up variants first where no report
+exists.
 
-The bring-up builds live in ``build/BOARD`` (``hdl.build``'s default). The instrument variant is
-read from ``build/BOARD-instrument`` if a report is there; with ``build_instrument=True`` the
-bench builds it itself into ``build/bench/BOARD-instrument`` (so as not to race a build of
-someone else's) and reports the outcome, failure included.
+Each variant's build lives in ``contract.builds.build_dir`` (``build/BOARD`` for the bring-up,
+``build/BOARD-VARIANT`` for the others) and is read from there if a report is there; with
+``build_instrument=True`` the bench builds the instrument and self-test variants itself into
+``build/bench/BOARD-VARIANT`` (so as not to race a build of someone else's) and reports the
+outcome, failure included.
 """
 
 import json
@@ -13,11 +15,15 @@ import sys
 import time
 from pathlib import Path
 
+from contract.builds import build_dir
+
 __all__ = ["BOARDS", "VARIANTS", "collect", "summarise"]
 
 BOARDS = ("ulx3s-25f", "icehx8k-evn")
-VARIANTS = ("bringup", "instrument")
-_KEYS = ("board", "variant", "device", "clock_mhz", "fmax_mhz", "timing_met", "luts_used",
+#: The variants the report shows; all but the first are built by ``build_instrument=True``.
+VARIANTS = ("bringup", "instrument", "selftest")
+_KEYS = ("board", "variant", "device", "clock_mhz", "fmax_mhz", "timing_met", "nextpnr_seed",
+         "git_commit", "luts_used",
          "luts_total", "ffs_used", "ffs_total", "brams_used", "brams_total", "lutram_used",
          "lutram_total", "build_hash", "built_at", "toolchain_time_s", "toolchain_error")
 
@@ -25,8 +31,6 @@ _KEYS = ("board", "variant", "device", "clock_mhz", "fmax_mhz", "timing_met", "l
 def summarise(report, *, path=None):
     """The report's figures the bench shows, with the Fmax margin over the system clock."""
     out = {k: report.get(k) for k in _KEYS}
-    if out["variant"] is None and path is not None:
-        out["variant"] = "instrument" if "instrument" in Path(path).parent.name else "bringup"
     if out["fmax_mhz"] and out["clock_mhz"]:
         out["fmax_margin"] = out["fmax_mhz"] / out["clock_mhz"] - 1
     out["report"] = str(path) if path is not None else None
@@ -51,30 +55,32 @@ def _read(path):
 
 
 def collect(root=".", *, build_missing=True, build_instrument=False):
-    """``{"builds": [summary...], "missing": [...], "log": [...]}`` for both boards and variants.
+    """``{"builds": [summary...], "missing": [...], "log": [...]}`` for both boards and every
+    variant of :data:`VARIANTS`.
 
     A bring-up build without a report is run (``python -m hdl.build``) if ``build_missing``;
     exit status 1 (timing not met) still leaves a report."""
     root = Path(root)
     builds, missing, log = [], [], []
     for board in BOARDS:
-        path = root / "build" / board / "report.json"
+        path = root / build_dir(board, "bringup") / "report.json"
         if not path.exists() and build_missing:
-            _build(board, "bringup", root / "build" / board, log)
+            _build(board, "bringup", path.parent, log)
         rep = _read(path)
         (builds.append(rep) if rep else missing.append(f"{board} bringup: no report"))
-        inst_path = root / "build" / f"{board}-instrument" / "report.json"
-        if build_instrument:
-            own = root / "build" / "bench" / f"{board}-instrument"
-            rc = _build(board, "instrument", own, log)
-            rep = _read(own / "report.json")
-            if rep:
-                rep["built_by_bench"] = True
-                builds.append(rep)
+        for variant in VARIANTS[1:]:
+            if build_instrument:
+                own = root / "build" / "bench" / f"{board}-{variant}"
+                rc = _build(board, variant, own, log)
+                rep = _read(own / "report.json")
+                if rep:
+                    rep["built_by_bench"] = True
+                    builds.append(rep)
+                else:
+                    missing.append(f"{board} {variant}: the bench's build failed (exit {rc})")
             else:
-                missing.append(f"{board} instrument: the bench's build failed (exit {rc})")
-        else:
-            rep = _read(inst_path)
-            (builds.append(rep) if rep else
-             missing.append(f"{board} instrument: no report in {inst_path.parent}"))
+                path = root / build_dir(board, variant) / "report.json"
+                rep = _read(path)
+                (builds.append(rep) if rep else
+                 missing.append(f"{board} {variant}: no report in {path.parent}"))
     return {"builds": builds, "missing": missing, "log": log}

@@ -143,26 +143,34 @@ def _headline(a):
 
 def _gateware(r):
     g = r["gateware"]
-    out = ["## 3. Gateware (bitstream builds' report.json)", "",
-           "| board | variant | device | clock | Fmax | margin | timing | LUTs | FFs | BRAM | "
-           "LUT RAM | built |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["## 3. Gateware (bitstream builds' report.json)", ""]
+    if g.get("regenerated"):
+        out += [f"Regenerated alone ({g['regenerated']}); the other sections are from the run "
+                "the heading of this report names.", ""]
+    out += ["| board | variant | device | clock | Fmax | margin | seed | timing | LUTs | FFs | "
+            "BRAM | LUT RAM | source | built |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for b in g["builds"]:
         def frac(u, t):
             return "–" if u is None else (f"{u} / {t} ({100 * u / t:.0f} %)" if t else str(u))
         margin = b.get("fmax_margin")
+        source = b.get("git_commit")
         out.append(f"| {b['board']} | {b['variant']} | {b['device']} | {b['clock_mhz']:g} MHz | "
                    f"{b['fmax_mhz']} MHz | "
                    f"{'' if margin is None else f'{margin * 100:+.0f} %'} | "
+                   f"{b.get('nextpnr_seed') or '–'} | "
                    f"{'met' if b['timing_met'] else '**not met**'} | "
                    f"{frac(b['luts_used'], b['luts_total'])} | {frac(b['ffs_used'], b['ffs_total'])} | "
                    f"{frac(b['brams_used'], b['brams_total'])} | "
-                   f"{frac(b['lutram_used'], b['lutram_total'])} | {b['built_at']} |")
+                   f"{frac(b['lutram_used'], b['lutram_total'])} | "
+                   f"{'–' if not source else f'`{source[:12]}`' + source[40:]} | {b['built_at']} |")
     for m in g["missing"]:
         out.append(f"\n- missing: {m}")
     for lg in g["log"]:
         out.append(f"\n- built `{lg['command']}`: exit {lg['returncode']} in {lg['seconds']} s")
-    out += ["", "Reports are read as found under build/ (each states when it was built); the "
-            "instrument variant is in progress elsewhere, so its figures may lag the tree.", ""]
+    out += ["", "Reports are read as found under build/ unless the bench built them (`make "
+            "bench` builds the instrument and self-test variants itself); each names the commit "
+            "it was built from (source) and when. On the iCE40 the LUTs are logic cells.", ""]
     return out
 
 
