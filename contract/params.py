@@ -82,6 +82,9 @@ class CoreParams:
     #: Work out the mark crossing from the present phase and registered constants (for fast
     #: clocks; hdl.latch ``lookahead``); without it the next phase is compared (fewer cells).
     mark_lookahead: bool = True
+    #: Count each decoder's step with one adder (hdl.quadrature ``one_adder``: fewer iCE40
+    #: cells, the same counts).
+    decoder_one_adder: bool = False
 
     def __post_init__(self):
         for name in ("rlg_hold", "bias_hold", "plat_hold"):

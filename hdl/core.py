@@ -111,7 +111,8 @@ class AcquisitionCore(wiring.Component):
         inits = {"rlg": p.rlg_init, "bias": p.bias_init, "plat": p.plat_init}
         decoders = {}
         for group in ("rlg", "bias", "plat"):
-            dec = QuadratureDecoder(init=inits[group], errors_init=p.errors_init)
+            dec = QuadratureDecoder(init=inits[group], errors_init=p.errors_init,
+                                    one_adder=p.decoder_one_adder)
             m.submodules[f"dec_{group}"] = dec
             m.d.comb += [
                 dec.a.eq(lines[f"{group}_a"]),

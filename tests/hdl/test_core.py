@@ -15,9 +15,11 @@ pytestmark = pytest.mark.cocotb
 @pytest.fixture(scope="module", params=[True, False], ids=["fast", "small"])
 def core_bench(request):
     """The core as the ECP5 builds it and as the iCE40 does: without the record register in
-    front of the FIFO (record_stage) and the mark look-ahead (mark_lookahead)."""
+    front of the FIFO (record_stage) and the mark look-ahead (mark_lookahead), with the
+    decoders' one-adder count (decoder_one_adder)."""
     params = dataclasses.replace(CORE_PARAMS, record_stage=request.param,
-                                 mark_lookahead=request.param)
+                                 mark_lookahead=request.param,
+                                 decoder_one_adder=not request.param)
     name = "acq_core" if request.param else "acq_core_small"
     return Bench(name, AcquisitionCore(params=params),
                  config={"params": dataclasses.asdict(params)})

@@ -13,9 +13,13 @@ CONFIG = {"width": QUAD_WIDTH, "init": QUAD_INIT, "error_width": QUAD_ERROR_WIDT
           "errors_init": QUAD_ERRORS_INIT}
 
 
-@pytest.fixture(scope="module")
-def decoder_bench():
-    return Bench("quadrature_decoder", QuadratureDecoder(**CONFIG), config=CONFIG)
+@pytest.fixture(scope="module", params=[False, True], ids=["two_adders", "one_adder"])
+def decoder_bench(request):
+    """The decoder's count with ``up`` added and ``down`` subtracted (ECP5), and as one
+    operand (``one_adder``, the iCE40's)."""
+    config = {**CONFIG, "one_adder": request.param}
+    name = "quadrature_decoder" + ("_one_adder" if request.param else "")
+    return Bench(name, QuadratureDecoder(**config), config=config)
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_quadrature"))
