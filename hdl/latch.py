@@ -192,14 +192,17 @@ class RevolutionLatch(wiring.Component):
             m.d.sync += [last_phase.eq(last_in), before_mark.eq(before_mark_in),
                          mark_r.eq(self.mark_pos)]
             nxt = Signal(PHASE_WIDTH)
-            m.d.comb += nxt.eq(phase)
+            # phase + 1 or phase - 1 (inc and dec never come together) from one adder
+            stepped = Signal(PHASE_WIDTH)
+            m.d.comb += [nxt.eq(phase),
+                         stepped.eq(phase + Cat(1, self.bias.dec.replicate(PHASE_WIDTH - 1)))]
             with m.If(self.bias.index & ~self.index_seen):
                 m.d.comb += nxt.eq(0)
                 m.d.sync += self.index_seen.eq(1)
             with m.Elif(self.bias.inc):
-                m.d.comb += nxt.eq(Mux(phase >= last_phase, 0, phase + 1))
+                m.d.comb += nxt.eq(Mux(phase >= last_phase, 0, stepped))
             with m.Elif(self.bias.dec):
-                m.d.comb += nxt.eq(Mux(phase == 0, last_phase, phase - 1))
+                m.d.comb += nxt.eq(Mux(phase == 0, last_phase, stepped))
             # the same registers as above: whether the next phase is just below the mark / on it
             m.d.sync += [phase.eq(nxt), at_before_mark.eq(nxt == before_mark),
                          at_mark.eq(nxt == mark_r)]
