@@ -102,10 +102,12 @@ class PlatformMotion(wiring.Component):
         comparators and the choice selects their results. Same values, same cycles.
     config_stages : int
         Register stages of ``v_max``, ``v_approach`` and ``accel`` before the ramp uses them:
-        2, or 1 for small devices (96 flip-flops fewer). The ramp's limits derived from them
-        pass two stages either way. The two forms differ only when the configuration changes
-        less than two cycles before ``go`` or during a move (with 1, a new value acts on the
-        increment one cycle earlier, before the limits follow it).
+        2, or 1 for small devices (96 flip-flops fewer), or 0 (the iCE40's: the ramp takes the
+        register file's values themselves, clamped; 96 flip-flops fewer again). The ramp's
+        limits derived from them pass two stages (one with 0). The forms differ only when the
+        configuration changes less than two cycles before ``go`` or during a move (with fewer
+        stages a new value acts on the increment a cycle earlier per stage, and with 1 before
+        the limits follow it).
 
     Ports
     -----
@@ -154,8 +156,8 @@ class PlatformMotion(wiring.Component):
             raise ValueError(f"step_width must be >= 1 tick, not {step_width}")
         if not 0 <= accel_frac <= 32:
             raise ValueError(f"accel_frac must be 0..32, not {accel_frac}")
-        if config_stages not in (1, 2):
-            raise ValueError(f"config_stages must be 1 or 2, not {config_stages}")
+        if config_stages not in (0, 1, 2):
+            raise ValueError(f"config_stages must be 0, 1 or 2, not {config_stages}")
         self.step_width = step_width
         self.accel_frac = accel_frac
         self.registered_ramp = registered_ramp
@@ -183,8 +185,11 @@ class PlatformMotion(wiring.Component):
         # --- configuration, two register stages (velocities clamped, ramp limits derived);
         # with ``config_stages`` = 1 the second stage's copies (vmax2, vapp2, acc2) are the
         # first stage's registers themselves, only the derived limits hi2, lo2 are registered ---
+        # (with ``config_stages`` = 0 the first stage is combinational too: hi2, lo2 are then
+        # the configuration's only registers)
         vmax1, vapp1, acc1 = Signal(32), Signal(32), Signal(32)
-        m.d.sync += [
+        first = m.d.sync if self.config_stages >= 1 else m.d.comb
+        first += [
             vmax1.eq(Mux(gt_const(self.v_max, cap), cap, self.v_max)),
             vapp1.eq(Mux(gt_const(self.v_approach, cap), cap, self.v_approach)),
             acc1.eq(self.accel),
@@ -226,8 +231,15 @@ class PlatformMotion(wiring.Component):
         main, in_approach, moving = Signal(), Signal(), Signal()
         in_accel, in_decel = Signal(), Signal()
         can_start = Signal(init=1)   # IDLE or DONE
+        if not self.registered_ramp:
+            # in_accel as it will be in the next cycle (for the direct ramp's limit register):
+            # every change of in_accel goes through goto, called where its statements apply
+            in_accel_nxt = Signal()
+            m.d.comb += in_accel_nxt.eq(in_accel)
 
         def goto(new):
+            if not self.registered_ramp:
+                m.d.comb += in_accel_nxt.eq(new == S.ACCEL)
             return [state.eq(new), main.eq(new in (S.ACCEL, S.CRUISE, S.DECEL)),
                     in_approach.eq(new == S.APPROACH), in_accel.eq(new == S.ACCEL),
                     in_decel.eq(new == S.DECEL), can_start.eq(new in (S.IDLE, S.DONE))]
@@ -369,16 +381,22 @@ class PlatformMotion(wiring.Component):
         else:
             # one adder for both ramps (inc + acc2; inc - acc2 = inc + ~acc2 + 1, the 1 a carry
             # from a bit below both operands) and one comparator, against the present ramp's
-            # limit: ACCEL inc >= hi2; DECEL inc <= lo2, i.e. not inc >= lo2 + 1 (lo2p1)
-            lo2p1 = Signal(W + 1)
-            m.d.sync += lo2p1.eq((Cat(1, vapp_w) + Cat(1, acc1))[1:])
-            addend, ramped = Signal(W), Signal(W)
+            # limit: ACCEL inc >= hi2; DECEL inc <= lo2, i.e. not inc >= lo2 + 1 (lo2p1). The
+            # limit is one register, written with the one of them the next cycle's in_accel
+            # asks for (vmax_w - acc1 or vapp_w + acc1 + 1, both as opa + opb + 1 from one
+            # adder): the same values in the same cycles as registers of both and a multiplexer.
             lim = Signal(signed(W + 2))
+            s = in_accel_nxt
+            opa = Signal(W + 2)
+            opb = Signal(W + 2)
+            m.d.comb += [opa.eq(Mux(s, vmax_w.as_unsigned(), vapp_w)),
+                         opb.eq(Cat(acc1 ^ s.replicate(32), s.replicate(W + 2 - 32)))]
+            m.d.sync += lim.eq((Cat(1, opa) + Cat(1, opb))[1:])
+            addend, ramped = Signal(W), Signal(W)
             ge_lim, ramping = Signal(), Signal()
             m.d.comb += [
                 addend.eq(acc2 ^ in_decel.replicate(W)),
                 ramped.eq((Cat(in_decel, inc) + Cat(in_decel, addend))[1:]),
-                lim.eq(Mux(in_accel, hi2, lo2p1)),
                 ge_lim.eq(inc >= lim),
                 ge_hi.eq(ge_lim), le_lo.eq(~ge_lim),
                 ramping.eq(in_accel | in_decel),

@@ -71,8 +71,8 @@ class MotionModel:
     (``registered_ramp`` changes nothing visible)."""
 
     def __init__(self, *, step_width=100, accel_frac=16, config_stages=2, **levels):
-        if config_stages not in (1, 2):
-            raise ValueError(f"config_stages must be 1 or 2, not {config_stages}")
+        if config_stages not in (0, 1, 2):
+            raise ValueError(f"config_stages must be 0, 1 or 2, not {config_stages}")
         self.w, self.F, self.cap = step_width, accel_frac, velocity_cap(step_width)
         self.config_stages = config_stages
         self.x = dict.fromkeys(LEVELS, 0)
@@ -129,6 +129,8 @@ class MotionModel:
         """One clock cycle with these strobes; ``levels`` update the held inputs first."""
         self.set(**levels)
         x, st, F = self.x, self.state, self.F
+        if self.config_stages == 0:        # no stage: the ramp sees this cycle's inputs
+            self._config_now()
         main, appr, moving = st in _MAIN, st == S.APPROACH, st in _MOVING
         nco = self.phase + (self.inc >> F)
         carry, nco = nco >> 32, nco & M32
@@ -237,11 +239,18 @@ class MotionModel:
         self.hi2, self.lo2 = (self.vmax1 << F_) - self.acc1, (self.vapp1 << F_) + self.acc1
         self.vmax1, self.vapp1 = min(x["v_max"], self.cap), min(x["v_approach"], self.cap)
         self.acc1 = x["accel"]
-        if self.config_stages == 1:        # the second stage is the first one itself
+        if self.config_stages <= 1:        # the second stage is the first one itself
             self.vmax2, self.vapp2, self.acc2 = self.vmax1 << F_, self.vapp1 << F_, self.acc1
         self.tick += 1
         if self._unsettled:
             self._unsettled -= 1
+
+    def _config_now(self):
+        """``config_stages`` = 0: both stages are combinational, the inputs of this cycle."""
+        x, F = self.x, self.F
+        self.vmax1, self.vapp1 = min(x["v_max"], self.cap), min(x["v_approach"], self.cap)
+        self.acc1 = x["accel"]
+        self.vmax2, self.vapp2, self.acc2 = self.vmax1 << F, self.vapp1 << F, self.acc1
 
     # --- quiet cycles ----------------------------------------------------------------------
 

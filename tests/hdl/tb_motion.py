@@ -546,8 +546,8 @@ async def stop_command_mid_move(dut):
 
 @cocotb.test()
 async def configuration_changes_near_go_and_mid_move(dut):
-    """v_approach changes in the cycle before go: with one configuration stage the ramp starts
-    from the new rate, with two from the old one (step edges against the kinematics of both
+    """v_approach changes in the cycle before go: with one configuration stage (or none) the
+    ramp starts from the new rate, with two from the old one (step edges against the kinematics of both
     start rates); then accel doubles and v_max drops below the increment while accelerating,
     and v_approach changes back while braking. The move still ends on target with every step,
     and the model of this bench's configuration stages (not the other) gives the RTL's trace."""
@@ -564,12 +564,13 @@ async def configuration_changes_near_go_and_mid_move(dut):
     await tb.wait_state(S.DONE, 30_000)
     tb.assert_settled_at(1200)
     assert tb.read("steps_issued") == 400 == len(tb.rises)
-    v0, v_other = (v_new, MOT_V_APPROACH) if STAGES == 1 else (MOT_V_APPROACH, v_new)
+    v0, v_other = (v_new, MOT_V_APPROACH) if STAGES <= 1 else (MOT_V_APPROACH, v_new)
     lo, hi, used = ramp_phase(tb.rises, t_go + 1, v0, MOT_ACCEL, 600)
     assert lo <= 1e-6 and hi >= -1e-6 and used >= 8, (float(lo), float(hi), used)
     lo, hi, _ = ramp_phase(tb.rises, t_go + 1, v_other, MOT_ACCEL, 600)
     assert lo > hi, (float(lo), float(hi))
     tb.check_model()
     end = tb.tick_now()
-    other = MotionModel(step_width=W, accel_frac=F, config_stages=3 - STAGES, **tb.levels0)
+    other = MotionModel(step_width=W, accel_frac=F, config_stages=2 if STAGES < 2 else 1,
+                        **tb.levels0)
     assert sorted(other.run(tb.events, end)) != sorted(t for t in tb.trace if t[0] <= end)

@@ -17,19 +17,20 @@ from control_params import MOT_STEP_WIDTH, MOT_ACCEL_FRAC
 CONFIG = {"step_width": MOT_STEP_WIDTH, "accel_frac": MOT_ACCEL_FRAC}
 
 
-FORMS = {"registered_ramp": (True, 2), "direct_ramp_1stage": (False, 1),
-         "direct_ramp": (False, 2)}
+FORMS = {"registered_ramp": (True, 2), "direct_ramp_0stage": (False, 0),
+         "direct_ramp_1stage": (False, 1), "direct_ramp": (False, 2)}
 
 
 @pytest.fixture(scope="module", params=list(FORMS))
 def motion_bench(request):
     """Both forms of the ramp's increment register (ECP5: registered choice; iCE40: direct,
-    with one configuration stage), and the direct ramp with two; the model takes the number
-    of configuration stages (the ramp's form changes nothing it shows)."""
+    with no configuration stage), and the direct ramp with one and two; the model takes the
+    number of configuration stages (the ramp's form changes nothing it shows)."""
     registered_ramp, stages = FORMS[request.param]
     config = {**CONFIG, "registered_ramp": registered_ramp, "config_stages": stages}
     name = "platform_motion" + {"registered_ramp": "", "direct_ramp": "_direct",
-                                "direct_ramp_1stage": "_direct1"}[request.param]
+                                "direct_ramp_1stage": "_direct1",
+                                "direct_ramp_0stage": "_direct0"}[request.param]
     return Bench(name, PlatformMotion(**config), config=config)
 
 
@@ -108,14 +109,15 @@ def closed_loop_stepped(rng, cycles, *, step_width, accel_frac, config_stages):
     return levels, events, trace, bookkeeping
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(8))
 def test_model_fast_path_matches_steps(seed):
     """Replaying the inputs of a cycle-by-cycle closed-loop run through the model's event-driven
     path (quiet cycles jumped: ramps by floor sums, cruise and approach to the next carry,
-    settling, timeouts) gives the same output trace (seeds 3..5: one configuration stage)."""
+    settling, timeouts) gives the same output trace (seeds 3..5: one configuration stage,
+    6..7: none)."""
     rng = random.Random(2000 + seed)
     w, f = (MOT_STEP_WIDTH, MOT_ACCEL_FRAC) if seed % 2 else (3, 16)
-    stages = 2 if seed < 3 else 1
+    stages = 2 if seed < 3 else 1 if seed < 6 else 0
     levels, events, trace, bookkeeping = closed_loop_stepped(rng, 80_000, step_width=w,
                                                              accel_frac=f, config_stages=stages)
     assert bookkeeping
