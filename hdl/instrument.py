@@ -50,7 +50,7 @@ class InstrumentParams:
     #: The ramp keeps a registered choice of its increment (hdl.motion; for fast clocks).
     motion_registered_ramp: bool = True
     #: Register stages of the motion's configuration (hdl.motion ``config_stages``: 2 for fast
-    #: clocks, 1 saves 80 flip-flops).
+    #: clocks; 1 and 0 save 96 flip-flops each).
     motion_config_stages: int = 2
     #: BOARD_FLAGS value.
     board_flags: int = 0

@@ -184,14 +184,17 @@ class AcquisitionTop(Elaboratable):
         assert (INPUT_PINS, OUTPUT_PINS) == (INPUT_NAMES, OUTPUT_NAMES)
         self.divisor = round(f_clk / self.baud)
         # the accumulator's operand register and the record register in front of the FIFO are
-        # needed at 100 MHz only (ECP5), not at 48 (iCE40, short of logic cells)
+        # needed at 100 MHz only (ECP5), not at 48 (iCE40, short of logic cells); there the
+        # decoders count with one adder and the motion takes its configuration without register
+        # stages (cells fewer; the ECP5's netlist stays as it was)
         fast = clock.family == "ecp5"
         m.submodules.instrument = inst = Instrument(params=InstrumentParams(
             clock_hz=round(f_clk), baud=self.baud, build_hash=self.build_hash,
             core=replace(self.params, record_stage=self.params.record_stage and fast,
-                         mark_lookahead=self.params.mark_lookahead and fast),
+                         mark_lookahead=self.params.mark_lookahead and fast,
+                         decoder_one_adder=self.params.decoder_one_adder or not fast),
             acc_registered_operand=fast, motion_registered_ramp=fast,
-            motion_config_stages=2 if fast else 1))
+            motion_config_stages=2 if fast else 0))
         for name in PIN_NAMES + INPUT_NAMES:
             m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
         for name in OUTPUT_NAMES:
