@@ -85,6 +85,10 @@ class CoreParams:
     #: Count each decoder's step with one adder (hdl.quadrature ``one_adder``: fewer iCE40
     #: cells, the same counts).
     decoder_one_adder: bool = False
+    #: Keep the record FIFO in 16-bit lanes, one block RAM each, read one lane at a time by the
+    #: link (hdl.record_fifo, hdl.link ``record_lanes``: the memories pick a record's bytes in
+    #: place of a 48-way byte multiplexer; fewer iCE40 cells, the same frames).
+    record_lanes: bool = False
 
     def __post_init__(self):
         for name in ("rlg_hold", "bias_hold", "plat_hold"):

@@ -11,6 +11,7 @@ from .quadrature import QuadratureDecoder
 from .timebase import Timebase
 from .latch import RevolutionLatch
 from .record import RECORD_LAYOUT
+from .record_fifo import LaneFIFO, lane_count
 
 __all__ = ["AcquisitionCore"]
 
@@ -63,6 +64,9 @@ class AcquisitionCore(wiring.Component):
         Sequence number of the next mark.
     fifo_level : Out(range(fifo_depth + 1))
         Records waiting in the FIFO.
+    record_lanes : In(24)
+        Only with ``record_lanes``: the lanes of ``records.payload`` that show the record, the
+        cycle after (:class:`hdl.record_fifo.LaneFIFO`; reset: all of them).
     """
 
     def __init__(self, *, params=CoreParams()):
@@ -87,6 +91,9 @@ class AcquisitionCore(wiring.Component):
             "phase": Out(PHASE_WIDTH),
             "seq": Out(SEQ_WIDTH),
             "fifo_level": Out(range(params.fifo_depth + 1)),
+            **({"record_lanes": In(lane_count(RECORD_LAYOUT.size),
+                                   init=(1 << lane_count(RECORD_LAYOUT.size)) - 1)}
+               if params.record_lanes else {}),
         })
 
     def elaborate(self, platform):
@@ -144,8 +151,12 @@ class AcquisitionCore(wiring.Component):
             decoders["plat"].load_value.eq(0),
         ]
 
-        m.submodules.fifo = rec_fifo = fifo.SyncFIFOBuffered(width=RECORD_LAYOUT.size,
-                                                             depth=p.fifo_depth)
+        if p.record_lanes:
+            m.submodules.fifo = rec_fifo = LaneFIFO(width=RECORD_LAYOUT.size, depth=p.fifo_depth)
+            m.d.comb += rec_fifo.lane_sel.eq(self.record_lanes)
+        else:
+            m.submodules.fifo = rec_fifo = fifo.SyncFIFOBuffered(width=RECORD_LAYOUT.size,
+                                                                 depth=p.fifo_depth)
         if p.record_stage:
             # Room next cycle for one more, counting the record in the stage: ``occupied``
             # is kept equal to ``rec_fifo.level + latch.rec_en`` (the FIFO's level moves by its

@@ -33,6 +33,8 @@ class CoreTB(ClockedTB):
         dut.bias_cpr.value = cpr
         dut.mark_pos.value = mark_pos
         dut.records__ready.value = 1
+        if PARAMS.record_lanes:             # every lane of the record FIFO reads the record
+            dut.record_lanes.value = (1 << len(dut.record_lanes)) - 1
         for name in ("rlg_a", "rlg_b", "bias_a", "bias_b", "bias_z", "plat_a", "plat_b", "plat_z",
                      "plat_moving", "seq_state", "clear_errors"):
             getattr(dut, name).value = 0

@@ -16,10 +16,12 @@ pytestmark = pytest.mark.cocotb
 def core_bench(request):
     """The core as the ECP5 builds it and as the iCE40 does: without the record register in
     front of the FIFO (record_stage) and the mark look-ahead (mark_lookahead), with the
-    decoders' one-adder count (decoder_one_adder)."""
+    decoders' one-adder count (decoder_one_adder) and the record FIFO in lanes (record_lanes,
+    every lane read: the whole record)."""
     params = dataclasses.replace(CORE_PARAMS, record_stage=request.param,
                                  mark_lookahead=request.param,
-                                 decoder_one_adder=not request.param)
+                                 decoder_one_adder=not request.param,
+                                 record_lanes=not request.param)
     name = "acq_core" if request.param else "acq_core_small"
     return Bench(name, AcquisitionCore(params=params),
                  config={"params": dataclasses.asdict(params)})
