@@ -101,7 +101,7 @@ class Instrument(wiring.Component):
         m.submodules.acc = acc = MovingAverageAccumulator(
             registered_operand=p.acc_registered_operand)
         m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)
-        m.submodules.link = link = Link()
+        m.submodules.link = link = Link(record_lanes=p.core.record_lanes)
         m.submodules.uart_rx = urx = UARTReceiver(divisor=p.uart_divisor)
         m.submodules.uart_tx = utx = UARTTransmitter(divisor=p.uart_divisor)
 
@@ -123,6 +123,8 @@ class Instrument(wiring.Component):
         wiring.connect(m, urx.data, link.rx)
         wiring.connect(m, link.tx, utx.data)
         wiring.connect(m, core.records, link.records)
+        if p.core.record_lanes:
+            m.d.comb += core.record_lanes.eq(link.rec_lanes)
         m.d.comb += [
             regs.addr.eq(link.addr), regs.r_en.eq(link.r_en), link.r_data.eq(regs.r_data),
             regs.w_en.eq(link.w_en), regs.w_data.eq(link.w_data),

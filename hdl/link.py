@@ -50,11 +50,21 @@ class Link(wiring.Component):
     fault_status : In(32)
     frames_ok, crc_errors, framing_errors, busy_drops, error_responses, resends : Out(32)
         Wrapping counters.
+    rec_lanes : Out(24)
+        Only with ``record_lanes`` (the iCE40's): the record's 16-bit lane the frame is at, one
+        hot (0 between them). ``records.payload`` is then read as the record FIFO in lanes
+        gives it (:class:`hdl.record_fifo.LaneFIFO`): the selected lane, the cycle after, and
+        0 in every other; the byte is picked from the OR of the lanes. The frames are the
+        same, byte for byte and cycle for cycle on the wire (a byte waits a cycle more in the
+        link, which holds three ahead of the UART).
     """
 
-    def __init__(self, *, regs=REGISTERS):
+    def __init__(self, *, regs=REGISTERS, record_lanes=False):
         self.regs = regs
+        self.record_lanes = record_lanes
+        lanes = {"rec_lanes": Out(RECORD_BYTES // 2)} if record_lanes else {}
         super().__init__({
+            **lanes,
             "rx": In(stream.Signature(8)), "tx": Out(stream.Signature(8)),
             "addr": Out(range(regs.size)), "r_en": Out(1), "r_data": In(32),
             "w_en": Out(1), "w_data": Out(32),
@@ -336,15 +346,23 @@ class Link(wiring.Component):
                           fault_sent)
         frame_bytes = Cat(Mux(rf_fault, fault_bytes, rec_bytes[:len(fault_bytes)]),
                           rec_bytes[len(fault_bytes):])
-        # an AND-OR multiplexer on the one-hot index (fewer iCE40 cells than a binary one)
-        terms = [Mux(rf_hot[j], frame_bytes[8 * j:8 * j + 8], 0) for j in range(nbytes)]
-        while len(terms) > 1:                       # a balanced OR tree
-            terms = [terms[i] | terms[i + 1] if i + 1 < len(terms) else terms[i]
-                     for i in range(0, len(terms), 2)]
-        picked = terms[0]
-        with m.If(~rf_full):
-            m.d.sync += [rf_byte.eq(picked), rf_full.eq(1),
-                         rf_last.eq(Mux(rf_fault, rf_hot[2 + 4], rf_hot[2 + RECORD_BYTES]))]
+        if self.record_lanes:
+            picked, last, at_start, take, may_pick = self._lane_bytes(m, rf_fault, fault_sent,
+                                                                       rf_full)
+        else:
+            # an AND-OR multiplexer on the one-hot index (fewer iCE40 cells than a binary one)
+            terms = [Mux(rf_hot[j], frame_bytes[8 * j:8 * j + 8], 0) for j in range(nbytes)]
+            while len(terms) > 1:                   # a balanced OR tree
+                terms = [terms[i] | terms[i + 1] if i + 1 < len(terms) else terms[i]
+                         for i in range(0, len(terms), 2)]
+            picked = terms[0]
+            last = Mux(rf_fault, rf_hot[2 + 4], rf_hot[2 + RECORD_BYTES])
+            at_start, may_pick = [rf_hot.eq(1)], ~rf_full
+
+            def take():
+                m.d.sync += rf_hot.eq(rf_hot << 1)
+        with m.If(may_pick):
+            m.d.sync += [rf_byte.eq(picked), rf_full.eq(1), rf_last.eq(last)]
         # The record is popped in the cycle after its last byte was taken (from a register, so
         # that none of the arbiter's logic reaches the record FIFO's); in that cycle no frame
         # starts on it.
@@ -362,8 +380,7 @@ class Link(wiring.Component):
             with m.If(resp_src.valid):
                 m.d.sync += own_resp.eq(1)
             with m.Elif(fault_pending | rec_ready):
-                m.d.sync += [own_rf.eq(1), rf_fault.eq(fault_pending), rf_hot.eq(1),
-                             rf_full.eq(0)]
+                m.d.sync += [own_rf.eq(1), rf_fault.eq(fault_pending), rf_full.eq(0), *at_start]
                 with m.If(fault_pending):
                     m.d.sync += fault_sent.eq(fault_value)
                     with m.If(~self.fault_event):
@@ -378,7 +395,44 @@ class Link(wiring.Component):
             m.d.comb += [content.valid.eq(own_rf & rf_full), content.payload.data.eq(rf_byte),
                          content.payload.last.eq(rf_last)]
             with m.If(own_rf & rf_full & content.ready):
-                m.d.sync += [rf_full.eq(0), rf_hot.eq(rf_hot << 1)]
+                m.d.sync += rf_full.eq(0)
+                take()
                 with m.If(rf_last):
                     m.d.sync += [own_rf.eq(0), popping.eq(~rf_fault)]
         return m
+
+    def _lane_bytes(self, m, rf_fault, fault_sent, rf_full):
+        """``record_lanes``: a frame's bytes from the record FIFO's lanes (see ``rec_lanes``).
+        The position is kept as the header byte (one-hot), the record lane (one-hot, 0 in the
+        header and in FAULT frames: ``rec_lanes`` itself), the fault status' half-word and the
+        byte of the lane. A lane's data comes the cycle after it is selected: the byte after
+        header byte 2 or after the high byte of a lane waits a cycle (``wait``). Returns the
+        byte, whether it is the last, a frame start's statements, what a byte taken does, and
+        when a byte may be picked."""
+        n = RECORD_BYTES // 2
+        hdr = Signal(3, init=1)
+        lane, flane, half, wait = Signal(n), Signal(2), Signal(), Signal()
+        m.d.comb += self.rec_lanes.eq(lane)
+        payload = self.records.payload.as_value()
+        terms = [payload[16 * l:16 * l + 16] for l in range(n)]
+        terms += [Mux(flane[l], fault_sent[16 * l:16 * l + 16], 0) for l in range(2)]
+        while len(terms) > 1:                       # a balanced OR tree
+            terms = [terms[i] | terms[i + 1] if i + 1 < len(terms) else terms[i]
+                     for i in range(0, len(terms), 2)]
+        picked = (Mux(half, terms[0][8:], terms[0][:8]) | Mux(hdr[0], PROTOCOL_VERSION, 0)
+                  | Mux(hdr[1], Mux(rf_fault, FrameType.FAULT, FrameType.RECORD), 0))
+        last = half & Mux(rf_fault, flane[1], lane[-1])
+        body = ~hdr.any()
+        m.d.sync += wait.eq(0)
+
+        def take():
+            m.d.sync += [hdr.eq(hdr << 1), wait.eq(hdr[2] | (body & half))]
+            with m.If(hdr[2]):
+                m.d.sync += [lane.eq(~rf_fault), flane.eq(rf_fault)]
+            with m.Elif(body):
+                m.d.sync += half.eq(~half)
+                with m.If(half):
+                    m.d.sync += [lane.eq(lane << 1), flane.eq(flane << 1)]
+
+        at_start = [hdr.eq(1), lane.eq(0), flane.eq(0), half.eq(0)]
+        return picked, last, at_start, take, ~rf_full & ~wait

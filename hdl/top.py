@@ -192,7 +192,8 @@ class AcquisitionTop(Elaboratable):
             clock_hz=round(f_clk), baud=self.baud, build_hash=self.build_hash,
             core=replace(self.params, record_stage=self.params.record_stage and fast,
                          mark_lookahead=self.params.mark_lookahead and fast,
-                         decoder_one_adder=self.params.decoder_one_adder or not fast),
+                         decoder_one_adder=self.params.decoder_one_adder or not fast,
+                         record_lanes=self.params.record_lanes or not fast),
             acc_registered_operand=fast, motion_registered_ramp=fast,
             motion_config_stages=2 if fast else 0))
         for name in PIN_NAMES + INPUT_NAMES:

@@ -18,7 +18,7 @@ PARAMS = InstrumentParams(
 #: The same board in the form the iCE40 build uses (hdl.top: no pipeline stages for fast clocks).
 SMALL_PARAMS = replace(
     PARAMS, core=replace(PARAMS.core, record_stage=False, mark_lookahead=False,
-                         decoder_one_adder=True),
+                         decoder_one_adder=True, record_lanes=True),
     acc_registered_operand=False, motion_registered_ramp=False, motion_config_stages=0)
 #: The forms the bench runs: name -> parameters.
 FORMS = {"fast": PARAMS, "small": SMALL_PARAMS}
