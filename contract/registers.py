@@ -148,6 +148,7 @@ class BoardFlag(enum.IntFlag):
     """Bits of BOARD_FLAGS."""
     SIMULATED = 1 << 0         #: the board is the twin's model, not hardware
     RTL = 1 << 1               #: the board is the gateware running in a simulator
+    SELFTEST = 1 << 2          #: the instrument emulated on the board itself (contract.selftest)
 
 
 R = Register
@@ -160,7 +161,7 @@ _DEFS = (
     R("GATEWARE_VERSION", 32, A.RO, "version of the gateware, major << 16 | minor", reset=GATEWARE_VERSION),
     R("BUILD_HASH", 64, A.RO, "first 64 bits of the SHA-256 of the design (see hdl.build)"),
     R("CLOCK_HZ", 32, A.RO, "system clock frequency", "Hz"),
-    R("BOARD_FLAGS", 32, A.RO, "BoardFlag bits: simulated, RTL"),
+    R("BOARD_FLAGS", 32, A.RO, "BoardFlag bits: simulated, RTL, self-test"),
     # commands
     R("COMMAND", 32, A.CMD, "Command bits, each a one-cycle pulse"),
     # acquisition core
