@@ -21,8 +21,9 @@ __all__ = ["SystemClock", "SYSTEM_CLOCKS", "system_clock", "AcquisitionTop", "VA
            "INPUT_NAMES", "OUTPUT_NAMES"]
 
 #: What a top contains: "bringup" is the acquisition core with a raw record dump on the UART
-#: (no commands, motors off); "instrument" is the whole board (hdl.instrument).
-VARIANTS = ("bringup", "instrument")
+#: (no commands, motors off); "instrument" is the whole board (hdl.instrument); "selftest" is the
+#: whole board with the instrument emulated on the chip (hdl.selftest; motors off).
+VARIANTS = ("bringup", "instrument", "selftest")
 #: Bias-encoder counts per revolution and mark position of the bring-up top (no registers).
 BIAS_CPR = 16384
 MARK_POS = 0
@@ -174,6 +175,8 @@ class AcquisitionTop(Elaboratable):
 
         if self.variant == "instrument":
             self._instrument(m, platform, f_clk, clock)
+        elif self.variant == "selftest":
+            self._selftest(m, platform, f_clk, clock)
         else:
             self._bringup(m, platform, f_clk)
         return m
@@ -200,12 +203,38 @@ class AcquisitionTop(Elaboratable):
             m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
         for name in OUTPUT_NAMES:
             m.d.comb += self._output(m, platform, name).eq(getattr(inst, name))
+        self._link_and_leds(m, platform, inst)
+
+    def _selftest(self, m, platform, f_clk, clock):
+        """The self-test board (:class:`hdl.selftest.SelftestBoard`): the whole board in the
+        instrument variant's forms for the family, its inputs from the emulator on the chip;
+        the encoder, e-stop and fault pins unused, the motor outputs held inactive (low)."""
+        from contract.registers import BoardFlag
+        from contract.selftest import INSTRUMENT
+        from .instrument import InstrumentParams
+        from .selftest import SelftestBoard
+        self.divisor = round(f_clk / self.baud)
+        ecp5 = clock.family == "ecp5"
+        core = replace(self.params, record_stage=self.params.record_stage and ecp5,
+                       mark_lookahead=self.params.mark_lookahead and ecp5)
+        params = InstrumentParams(clock_hz=round(f_clk), baud=self.baud, core=core,
+                                  build_hash=self.build_hash, board_flags=int(BoardFlag.SELFTEST),
+                                  acc_registered_operand=ecp5, motion_registered_ramp=ecp5,
+                                  motion_config_stages=1 + ecp5)
+        m.submodules.selftest = board = SelftestBoard(params=params, instrument=INSTRUMENT)
+        self._link_and_leds(m, platform, board)
+        for name in OUTPUT_NAMES:
+            m.d.comb += self._output(m, platform, name).eq(0)
+
+    def _link_and_leds(self, m, platform, board):
+        """The board's UART (``uart_rx``, ``uart_tx``) on the USB bridge, its ``leds`` on the
+        LEDs."""
         uart = platform.request("uart", 0, dir="-")
         m.submodules.uart_rx_buf = uart_rx_buf = io.Buffer("i", uart.rx)
         m.submodules.uart_tx_buf = uart_tx_buf = io.Buffer("o", uart.tx)
-        m.d.comb += [inst.uart_rx.eq(uart_rx_buf.i), uart_tx_buf.o.eq(inst.uart_tx)]
+        m.d.comb += [board.uart_rx.eq(uart_rx_buf.i), uart_tx_buf.o.eq(board.uart_tx)]
         for i in range(8):
-            m.d.comb += self._output(m, platform, "led", i).eq(inst.leds[i])
+            m.d.comb += self._output(m, platform, "led", i).eq(board.leds[i])
 
     def _bringup(self, m, platform, f_clk):
         """The acquisition core alone, its records sent raw over the UART (bring-up)."""
