@@ -144,11 +144,13 @@ class Board:
                                    f"{expected_build_hash:016x}")
         if v["CLOCK_HZ"] == 0:
             raise GatewareMismatch(f"{url} reports a 0 Hz clock")
-        flags = BoardFlag(v["BOARD_FLAGS"] & int(BoardFlag.SIMULATED | BoardFlag.RTL))
+        flags = BoardFlag(v["BOARD_FLAGS"] & int(BoardFlag.SIMULATED | BoardFlag.RTL
+                                                  | BoardFlag.SELFTEST))
         self.info = BoardInfo(url=url, magic=v["MAGIC"], protocol_version=v["PROTOCOL_VERSION"],
                               gateware_version=(major, minor), build_hash=v["BUILD_HASH"],
                               clock_hz=v["CLOCK_HZ"], simulated=bool(flags & BoardFlag.SIMULATED),
-                              rtl=bool(flags & BoardFlag.RTL))
+                              rtl=bool(flags & BoardFlag.RTL),
+                              selftest=bool(flags & BoardFlag.SELFTEST))
         return self.info
 
     # --- configuration -----------------------------------------------------------------------

@@ -30,6 +30,8 @@ class BoardInfo:
     clock_hz: int
     simulated: bool
     rtl: bool
+    #: the instrument is emulated on the board itself (``VARIANT=selftest``, host.selftest)
+    selftest: bool = False
 
 
 @dataclass(frozen=True)

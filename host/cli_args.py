@@ -17,7 +17,7 @@ ESTIMATORS = ("ordinary", "moving", "interpolated", "optimal", "gateware")
 DEFAULT_ESTIMATOR = "optimal"
 #: Boards and bitstream variants of ``nf-host load`` (as in hdl.build).
 LOAD_BOARDS = ("icehx8k-evn", "ulx3s-25f")
-LOAD_VARIANTS = ("bringup", "instrument")
+LOAD_VARIANTS = ("bringup", "instrument", "selftest")
 #: Beyond this latitude (degrees) the horizontal Earth rate is too small to find north.
 MAX_LATITUDE_DEG = 85.0
 DEFAULT_SIM_PORT = 9400

@@ -60,6 +60,10 @@ def _result(sol, ests, angles, session, *, coarse=None, board_seconds=None, dwel
         res["true_azimuth"] = session.truth["true_azimuth"]
         err = (sol.azimuth - session.truth["true_azimuth"] + math.pi) % _TWO_PI - math.pi
         res["error_angle"] = err
+        if session.truth.get("selftest"):       # a self-test board: its verdict (host.selftest)
+            from .selftest import verdict
+            res["selftest"] = verdict(azimuth=sol.azimuth, sigma=sol.sigma_azimuth,
+                                      bias=sol.bias, clock_hz=clock)
     if gateware:            # the board's accumulator against the host's sums (issue 16)
         from .gateware_check import fault_text
         res["gateware_check"] = [dict(c) for c in gateware]

@@ -177,6 +177,14 @@ def _find_lines(command, res):
     lines = [head]
     if res.get("summary"):
         lines.append(str(res["summary"]))
+    test = as_mapping(res.get("selftest"))
+    if test:                # a self-test board (host.selftest): said first, and what it gave
+        lines[:0] = [f"{test.get('note')}."]
+        lines.append(f"self-test {'PASSED' if test.get('passed') else 'FAILED'}: emulated azimuth "
+                     f"{azimuth_text(test.get('emulated_azimuth'))}, error "
+                     f"{angle_text(test.get('error_angle'))} (tolerance "
+                     f"±{sigma_text(test.get('tolerance_angle'))}: "
+                     f"4σ + the rate table's {sigma_text(test.get('quantisation_angle'), decimals=2)})")
     return lines
 
 
@@ -246,7 +254,7 @@ def format_result(command, result, *, counts=False):
     done = set()
     if "azimuth" in res:
         lines += _find_lines(command, res)
-        done |= {"azimuth", "azimuth_sigma", "summary"}
+        done |= {"azimuth", "azimuth_sigma", "summary", "selftest"}
     homing = _homing_line(res)          # one line after the summary (host.homing)
     if homing is not None:
         lines.append(homing)

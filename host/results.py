@@ -114,6 +114,9 @@ class FindResult(Mapping[str, Any]):
     summary: str                            #: what the find did, in one line
     true_azimuth: float | None = None       #: the twin's true azimuth of the zero, rad
     error_angle: float | None = None        #: azimuth - true_azimuth, rad in [-pi, pi)
+    #: on a self-test board (host.selftest.verdict): the emulated azimuth, latitude and bias,
+    #: the errors against them, the tolerance and ``passed``; None on any other board
+    selftest: dict[str, Any] | None = None
     #: the board's accumulator checked against the host's sums, per fine position
     #: (host.gateware_check): position, status ("match", "mismatch", "not checked"), reason,
     #: samples (its N), m (its M), first_seq (its mark 0)

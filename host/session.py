@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .board import open_board, PlatformProfile
-from .errors import UsageError
+from .errors import NfError, UsageError
 from .solvers import MAX_LATITUDE
 
 if TYPE_CHECKING:
@@ -217,13 +217,29 @@ def open_session(*, device: str | None = None, sim: bool = False,
         board = open_board(device=dev)
     else:
         the_preset = load_preset(preset or "paper", overrides)
-        if latitude is None:
-            raise UsageError("a real board needs --latitude (the site's latitude)",
-                             hint="give it in degrees, e.g. --latitude 28.2 (north positive)")
-        latitude = _check_latitude(latitude)
-        board = open_board(device)
+        if latitude is not None:
+            latitude = _check_latitude(latitude)
+        try:
+            board = open_board(device)
+        except NfError as exc:      # without --latitude that is the first thing to say
+            if latitude is None:
+                raise _needs_latitude(f"; and the board did not open: {exc}") from None
+            raise
     try:                    # the board is closed again if the rest fails (a data file, say)
-        inst = Instrument.from_preset(the_preset, arw=arw)
+        if sim:
+            inst = Instrument.from_preset(the_preset, arw=arw)
+        elif getattr(getattr(board, "info", None), "selftest", False):   # host.selftest
+            from . import selftest
+            try:
+                latitude = selftest.latitude(latitude)
+            except ValueError as exc:
+                raise UsageError(str(exc), hint="leave out --latitude on a self-test board") from None
+            inst, truth = selftest.instrument(arw=arw), selftest.truth()
+            _log.warning("%s", selftest.NOTE)
+        else:
+            if latitude is None:
+                raise _needs_latitude("")
+            inst = Instrument.from_preset(the_preset, arw=arw)
         writer = None
         if out is not None:
             from .datafile import DataWriter
@@ -236,6 +252,12 @@ def open_session(*, device: str | None = None, sim: bool = False,
         board.close()
         raise
     return Session(board, inst, latitude=latitude, truth=truth, writer=writer, progress=progress)
+
+
+def _needs_latitude(more):
+    return UsageError(f"a real board needs --latitude (the site's latitude){more}",
+                      hint="give it in degrees, e.g. --latitude 28.2 (north positive); a "
+                           "self-test board needs none")
 
 
 def _check_latitude(latitude):
