@@ -15,8 +15,8 @@ table's share is ``Omega_e cos(LATITUDE) cos h(c) + BIAS`` (rad/s; the twin's
 ``sim.physics.earth.earth_rate`` with no tilt), in RLG counts: divided by the pulse equivalent
 ``q``. In the emulator's unit (2^-64 count per tick, ``hdl.emulator``'s ``rlg_rate``) it is
 rounded to ``entry << shift``, ``entry`` a signed :data:`ENTRY_WIDTH`-bit table value
-(:func:`rate_table`). The gateware reads the entry of the emulator's platform count one tick
-later (:func:`reference_rates`, the bit-exact model).
+(:func:`rate_table`). The gateware gives the entry of the emulator's platform count
+:data:`LATENCY` ticks later (:func:`reference_rates`, the bit-exact model).
 
 **Quantisation.** An entry is the exact rate rounded to ``2**shift`` (``shift`` the smallest that
 holds the largest rate in ``ENTRY_WIDTH`` bits), so each position's rate is off by at most half
@@ -31,7 +31,8 @@ from dataclasses import dataclass
 
 from .emulator import EmulatorParams, ONE, PLAT_ONE
 
-__all__ = ["TRUE_AZIMUTH", "LATITUDE", "BIAS", "OMEGA_E", "ENTRY_WIDTH", "SelftestInstrument",
+__all__ = ["TRUE_AZIMUTH", "LATITUDE", "BIAS", "OMEGA_E", "ENTRY_WIDTH", "LATENCY",
+           "SelftestInstrument",
            "INSTRUMENT", "heading", "rate_table", "reference_rates", "azimuth_quantisation"]
 
 #: The emulated azimuth of the platform zero (its encoder's index edge), rad.
@@ -44,6 +45,8 @@ BIAS = math.radians(0.2) / 3600
 OMEGA_E = 7.2921150e-5
 #: Bits of a rate-table entry (signed).
 ENTRY_WIDTH = 20
+#: Ticks from a platform count to its entry's rate (the ROM's read and one register).
+LATENCY = 2
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -136,10 +139,10 @@ def azimuth_quantisation(instrument, clock_hz, *, latitude=LATITUDE):
 def reference_rates(entries, shift, plat_counts, *, init=0):
     """The bit-exact model of the gateware's rate generator: the ``rlg_rate`` at each tick for
     the emulator's platform count ``plat_counts[t]`` at tick ``t`` (counts, any integers; the
-    table is indexed modulo its length): ``init`` at tick 0, then the entry of the previous
-    tick's count, shifted."""
+    table is indexed modulo its length): ``init`` at ticks ``0 .. LATENCY - 1``, then the entry
+    of the count ``LATENCY`` ticks before, shifted."""
     n = len(entries)
-    out = [init]
-    for c in plat_counts[:-1]:
+    out = [init] * min(LATENCY, len(plat_counts))
+    for c in plat_counts[:len(plat_counts) - LATENCY]:
         out.append(entries[c % n] << shift)
     return out

@@ -17,7 +17,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from contract.params import PIN_NAMES
-from contract.selftest import ENTRY_WIDTH, rate_table
+from contract.selftest import ENTRY_WIDTH, LATENCY, rate_table
 from .emulator import InstrumentEmulator, POS_WIDTH
 from .instrument import Instrument, INPUT_PINS, OUTPUT_PINS
 
@@ -27,8 +27,9 @@ __all__ = ["SelftestRate", "SelftestBoard"]
 class SelftestRate(wiring.Component):
     """The RLG input rate of the emulated gyro from the platform's encoder count: a ROM of one
     signed :data:`contract.selftest.ENTRY_WIDTH`-bit entry per count (``entries``, from
-    :func:`contract.selftest.rate_table`), read at the count's low bits; the entry of the count
-    at tick ``t`` shows from tick ``t + 1`` on, shifted left by ``shift``
+    :func:`contract.selftest.rate_table`), read at the count's low bits and registered once
+    more (the block RAM's output is slow, and the emulator's RLG adder follows it): the entry of
+    the count at tick ``t`` shows from tick ``t + LATENCY`` on, shifted left by ``shift``
     (:func:`contract.selftest.reference_rates`).
 
     Ports
@@ -58,8 +59,10 @@ class SelftestRate(wiring.Component):
         m.submodules.rom = rom = Memory(shape=signed(ENTRY_WIDTH), depth=len(self.entries),
                                         init=self.entries)
         port = rom.read_port(domain="sync")
-        m.d.comb += [port.addr.eq(self.plat_count[:k]),
-                     self.rlg_rate.eq(port.data << self.shift)]
+        entry = Signal(signed(ENTRY_WIDTH))
+        m.d.comb += port.addr.eq(self.plat_count[:k])
+        m.d.sync += entry.eq(port.data)
+        m.d.comb += self.rlg_rate.eq(entry << self.shift)
         return m
 
 
