@@ -46,10 +46,10 @@ def shared_fixture_group(item):
 
 #: The order the tests start in, longest first, so that under xdist no worker is left with a
 #: bitstream or a long bench at the end while the other idles (a group goes whole to the first
-#: free worker): the whole-instrument bitstreams (the iCE40's is the longest test), the twin and
-#: the find in Verilator, the other bitstreams, the other cocotb benches, the slow studies, then
-#: the rest. Within a rank the collection order is kept.
-START_RANK = (("ice40_instrument",), ("ecp5_instrument",), ("twin_log", "find_log"),
+#: free worker): the whole-instrument bitstreams (the iCE40's is the longest test), the twin, the
+#: find and the self-test find in Verilator, the other bitstreams, the other cocotb benches, the
+#: slow studies, then the rest. Within a rank the collection order is kept.
+START_RANK = (("ice40_instrument",), ("ecp5_instrument",), ("twin_log", "find_log", "selftest_log"),
               ("synthesis",), ("cocotb",), ("slow",))
 
 

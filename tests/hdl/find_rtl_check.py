@@ -52,11 +52,13 @@ def run_bench(*, coarse=True, estimator="moving", name="find_rtl"):
     return log
 
 
-def replay(log, end_tick):
+def replay(log, end_tick, *, emulator=P.EMU_PARAMS, rates=None):
     """The board model's records latched before ``end_tick`` for the bench's logged inputs:
-    register writes and command strobes at their cycles, in order, and the logged rates."""
-    setup = replay_setup(clock_hz=P.CLOCK_HZ, emulator=P.EMU_PARAMS, core=P.PARAMS.core,
-                         step_width=P.PARAMS.step_width, schedule=RateSchedule(log["rates"]))
+    register writes and command strobes at their cycles, in order, and the logged rates (or
+    ``rates``, ``[(tick, r)]``), the instrument behind the pins ``emulator``."""
+    setup = replay_setup(clock_hz=P.CLOCK_HZ, emulator=emulator, core=P.PARAMS.core,
+                         step_width=P.PARAMS.step_width,
+                         schedule=RateSchedule(log["rates"] if rates is None else rates))
     model = InstrumentModel(setup)
     for reg in REGISTERS:                      # the register file's reset values
         if reg.access.value == "rw" and reg.name != "STREAM_CTRL":
@@ -86,14 +88,15 @@ def _diff(a, b):
     return {k: (a.get(k), b.get(k)) for k in set(a) | set(b) if a.get(k) != b.get(k)}
 
 
-def compare(log):
-    """RTL records against the model's and against those the host received. Returns
+def compare(log, *, emulator=P.EMU_PARAMS, rates=None):
+    """RTL records against the model's (:func:`replay`'s ``emulator`` and ``rates``) and
+    against those the host received. Returns
     ``{"rtl": [...], "model": [...], "host": [...], "mismatch": [(source, i, diff)...],
     "model_s": wall s, "drive_ok", "steps_ok", "steps"}``."""
     end = log["end_tick"]
     rtl = _latched_before(log["records"], end)
     t0 = time.perf_counter()
-    model, state = replay(log, end)
+    model, state = replay(log, end, emulator=emulator, rates=rates)
     model_s = time.perf_counter() - t0
     host = log["host"]["records"]
     mismatch = []
@@ -112,7 +115,7 @@ def compare(log):
     drive = [tuple(c) for c in log["drive"] if c[0] < end]
     steps = [(t, d) for t, d, en in log["steps"] if en and t < end]
     step_ticks, step_pis = state.plat.step_list()
-    pis = [P.EMU_PARAMS.pi0] + step_pis
+    pis = [emulator.pi0] + step_pis
     ups = [int(b > a) for a, b in zip(pis, pis[1:])]
     return {"rtl": rtl, "model": model, "host": host, "mismatch": mismatch, "model_s": model_s,
             "drive_ok": state.table.changes == drive,

@@ -68,20 +68,27 @@ def _plain(x):
     return x
 
 
-def host_find(device, *, coarse, estimator):
-    """The host's side, in the bridge thread: open and identify the board, one find, stop the
-    bias. Returns ``{"result", "records", "error"}`` (records as dicts, error a traceback)."""
+def _find_session(board):
+    """The session of this scenario's find on the opened ``board``."""
+    return Session(board, P.INSTRUMENT, latitude=P.LATITUDE,
+                   truth={"true_azimuth": P.TRUE_AZIMUTH, "true_latitude": P.LATITUDE})
+
+
+def host_find(device, *, coarse, estimator, session_for=_find_session):
+    """The host's side, in the bridge thread: open and identify the board, make its session
+    (``session_for(board)``), one find, stop the bias. Returns ``{"result", "records",
+    "error"}`` (records as dicts, error a traceback)."""
     out = {"result": None, "records": [], "error": None}
     session = None
     try:
         board = open_board(device=device)
-        session = Session(board, P.INSTRUMENT, latitude=P.LATITUDE,
-                          truth={"true_azimuth": P.TRUE_AZIMUTH, "true_latitude": P.LATITUDE})
+        session = session_for(board)
         res = _run_find(session, estimator=estimator, samples=P.SAMPLES, moving_points=None,
                         east_angle=None if coarse else P.EAST_ANGLE, progress=None)
         board.bias_stop()
         res["link"] = _link_summary(session)
-        res["board_info"] = {"clock_hz": board.info.clock_hz, "rtl": board.info.rtl}
+        res["board_info"] = {"clock_hz": board.info.clock_hz, "rtl": board.info.rtl,
+                             **({"selftest": True} if board.info.selftest else {})}
         out["result"] = _plain(res)
     except BaseException:
         out["error"] = traceback.format_exc()
