@@ -128,11 +128,25 @@ class InstrumentEmulator(wiring.Component):
         m.d.comb += [
             target.eq(Mux(self.bias_en, run, 0)),
             w_target.eq(Mux(self.bias_en, w_run, 0)),
-            diff.eq(target - omega),
         ]
-        with m.If(diff > p.alpha):
+        speed_up, slow_down = Signal(), Signal()
+        if p.ripple:
+            m.d.comb += [diff.eq(target - omega),
+                         speed_up.eq(diff > p.alpha), slow_down.eq(diff < -p.alpha)]
+        else:
+            # the same tests, ``target - omega > alpha`` and ``< -alpha``, as comparisons of
+            # omega with each drive's constant target -/+ alpha side by side, the drive (a
+            # register of the sequencer, late at a wide fan-out) picking the result last: one
+            # carry chain from omega to omega's next value instead of a subtraction and a
+            # comparison after the drive (the self-test board's critical path on the ECP5)
+            def pick(test):
+                return Mux(self.bias_en, Mux(self.bias_dir, test(p.omega_max), test(-p.omega_max)),
+                           test(0))
+            m.d.comb += [speed_up.eq(pick(lambda t: omega < t - p.alpha)),
+                         slow_down.eq(pick(lambda t: omega > t + p.alpha))]
+        with m.If(speed_up):
             m.d.sync += [omega.eq(omega + p.alpha), wrate.eq(wrate + w_acc)]
-        with m.Elif(diff < -p.alpha):
+        with m.Elif(slow_down):
             m.d.sync += [omega.eq(omega - p.alpha), wrate.eq(wrate - w_acc)]
         with m.Else():
             m.d.sync += [omega.eq(target), wrate.eq(w_target)]
