@@ -136,13 +136,22 @@ def azimuth_quantisation(instrument, clock_hz, *, latitude=LATITUDE):
     return unit / (2 * OMEGA_E * math.cos(latitude))
 
 
-def reference_rates(entries, shift, plat_counts, *, init=0):
-    """The bit-exact model of the gateware's rate generator: the ``rlg_rate`` at each tick for
-    the emulator's platform count ``plat_counts[t]`` at tick ``t`` (counts, any integers; the
-    table is indexed modulo its length): ``init`` at ticks ``0 .. LATENCY - 1``, then the entry
-    of the count ``LATENCY`` ticks before, shifted."""
+def reference_rates(entries, shift, plat_changes, bias_start):
+    """The bit-exact model of the gateware's rate generator, as changes: the emulator's
+    ``rlg_rate`` at tick ``t`` is 0 until ``bias_start + LATENCY`` (``bias_start``: the first
+    tick at which the instrument's ``bias_en`` is high; None: never), then the entry of the
+    emulator's platform count at tick ``t - LATENCY``, shifted left by ``shift`` (the table
+    indexed modulo its length). ``plat_changes``: the count from each tick on, ``[(tick,
+    count)]``, the first at tick 0, ticks increasing. Returns ``[(tick, r)]``, the rate from
+    each tick on, the first at tick 0, every entry a change."""
     n = len(entries)
-    out = [init] * min(LATENCY, len(plat_counts))
-    for c in plat_counts[:len(plat_counts) - LATENCY]:
-        out.append(entries[c % n] << shift)
+    out = [(0, 0)]
+    if bias_start is not None:
+        at_start = [c for t, c in plat_changes if t <= bias_start][-1]
+        events = [(bias_start + LATENCY, at_start)]
+        events += [(t + LATENCY, c) for t, c in plat_changes if t > bias_start]
+        for t, c in events:
+            r = entries[c % n] << shift
+            if r != out[-1][1]:
+                out.append((t, r))
     return out

@@ -11,7 +11,7 @@ motors; a bare board's pulled-up e-stop pin would read as an open loop), and the
 stalls. The board's real motor outputs are not driven from here: the top holds them inactive.
 """
 
-from amaranth import Module, Signal, signed
+from amaranth import Module, Signal, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -30,13 +30,17 @@ class SelftestRate(wiring.Component):
     :func:`contract.selftest.rate_table`), read at the count's low bits and registered once
     more (the block RAM's output is slow, and the emulator's RLG adder follows it): the entry of
     the count at tick ``t`` shows from tick ``t + LATENCY`` on, shifted left by ``shift``
-    (:func:`contract.selftest.reference_rates`).
+    (:func:`contract.selftest.reference_rates`). The rate is 0 until ``bias_en`` has been high
+    (the emulated gyro is still until the table first runs: the acquisition core's start-up,
+    which the board model takes as still, sees no RLG motion).
 
     Ports
     -----
     plat_count : In(signed(POS_WIDTH))
         The emulator's platform-encoder position (counts from the index; only its low
         ``log2(len(entries))`` bits are used).
+    bias_en : In(1)
+        The instrument's bias-motor enable.
     rlg_rate : Out(signed(64))
         The emulator's ``rlg_rate``, 2^-64 count per tick.
     """
@@ -51,7 +55,8 @@ class SelftestRate(wiring.Component):
             raise ValueError("shift out of range")
         self.entries = tuple(entries)
         self.shift = shift
-        super().__init__({"plat_count": In(signed(POS_WIDTH)), "rlg_rate": Out(signed(64))})
+        super().__init__({"plat_count": In(signed(POS_WIDTH)), "bias_en": In(1),
+                          "rlg_rate": Out(signed(64))})
 
     def elaborate(self, platform):
         m = Module()
@@ -60,8 +65,9 @@ class SelftestRate(wiring.Component):
                                         init=self.entries)
         port = rom.read_port(domain="sync")
         entry = Signal(signed(ENTRY_WIDTH))
+        started = Signal()
         m.d.comb += port.addr.eq(self.plat_count[:k])
-        m.d.sync += entry.eq(port.data)
+        m.d.sync += [started.eq(started | self.bias_en), entry.eq(Mux(started, port.data, 0))]
         m.d.comb += self.rlg_rate.eq(entry << self.shift)
         return m
 
@@ -104,7 +110,8 @@ class SelftestBoard(wiring.Component):
         m.d.comb += [
             inst.uart_rx.eq(self.uart_rx), self.uart_tx.eq(inst.uart_tx), self.leds.eq(inst.leds),
             emu.plat_stall.eq(0),
-            rate.plat_count.eq(emu.plat_pos), emu.rlg_rate.eq(rate.rlg_rate),
+            rate.plat_count.eq(emu.plat_pos), rate.bias_en.eq(inst.bias_en),
+            emu.rlg_rate.eq(rate.rlg_rate),
             self.plat_pos.eq(emu.plat_pos), self.rlg_rate.eq(rate.rlg_rate),
         ]
         return m

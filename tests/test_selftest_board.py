@@ -40,13 +40,37 @@ def test_azimuth_quantisation_bound():
     assert 0.02 < math.degrees(q) * 3600 < 0.5
 
 
-def test_reference_rates_are_the_entry_of_two_ticks_before():
-    rng = random.Random(5)
+def _rates_tick_by_tick(entries, shift, counts, bias_en):
+    """The rate generator's registers stepped tick by tick (the RTL's description: a ROM read,
+    an entry register zeroed until ``bias_en`` was high, a sticky ``started``)."""
+    rom = entry = started = 0
+    out = []
+    for c, en in zip(counts, bias_en):
+        out.append(entry << shift)
+        rom, entry, started = entries[c % len(entries)], rom if started else 0, started | en
+    return out
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_reference_rates_against_the_registers_tick_by_tick(seed):
+    rng = random.Random(seed)
     entries = [rng.randrange(-1000, 1000) for _ in range(16)]
-    counts = [rng.randrange(-40, 40) for _ in range(50)]
-    got = ST.reference_rates(entries, 3, counts, init=7)
-    assert got[:2] == [7, 7] and len(got) == len(counts)
-    assert all(got[t] == entries[counts[t - 2] % 16] * 8 for t in range(2, len(counts)))
+    n = 400
+    counts, c = [], rng.randrange(-40, 40)
+    for t in range(n):
+        if rng.random() < 0.2:
+            c += rng.choice((-1, 1, 17))
+        counts.append(c)
+    start = rng.randrange(0, 200) if seed != 7 else None
+    bias_en = [int(start is not None and t >= start and rng.random() < 0.7) for t in range(n)]
+    if start is not None:
+        bias_en[start] = 1
+    want = _rates_tick_by_tick(entries, 3, counts, bias_en)
+    changes = [(t, c) for t, c in enumerate(counts) if t == 0 or c != counts[t - 1]]
+    got = ST.reference_rates(entries, 3, changes, start)
+    per_tick = [r for (t0, r), (t1, _) in zip(got, got[1:] + [(n, None)]) for _ in range(t1 - t0)]
+    assert per_tick[:n] == want
+    assert got[0] == (0, 0) and all(a[1] != b[1] for a, b in zip(got, got[1:]))
 
 
 def test_emulator_params_run_the_instrument_at_its_rates():

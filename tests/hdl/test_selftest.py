@@ -49,13 +49,15 @@ def selftest_log():
     return run_bench()
 
 
-def model_rates(plat):
-    """The rate changes the model (contract.selftest.reference_rates) gives for the
-    platform-count changes ``plat`` ([(tick, count)], the first at tick 0, each count held
-    at least LATENCY ticks): each count's entry from LATENCY ticks after it shows."""
-    lat = ST.LATENCY
-    values = ST.reference_rates(P.ENTRIES, P.SHIFT, [c for _, c in plat] + [0] * lat)[lat:]
-    return _changes([(t + lat, r) for (t, _), r in zip(plat, values)])
+def bias_start(log):
+    """The first tick the bench saw ``bias_en`` high."""
+    return next(t for t, en, _ in log["drive"] if en)
+
+
+def model_rates(log):
+    """The rate changes of the model (contract.selftest.reference_rates) for the logged
+    platform counts and the first bias start."""
+    return ST.reference_rates(P.ENTRIES, P.SHIFT, log["plat"], bias_start(log))
 
 
 def _changes(pairs):
@@ -99,16 +101,16 @@ def test_selftest_find_gives_the_emulated_azimuth(selftest_log):
 
 def test_selftest_rate_is_the_reference_model(selftest_log):
     log = selftest_log
-    rtl = _changes([(t, r) for t, r in log["rates"] if t >= ST.LATENCY])
-    model = model_rates(log["plat"])
-    assert len(log["plat"]) > 500          # homing, coarse and fine moves: counts all round
+    rtl = _changes(log["rates"])
+    model = model_rates(log)
+    assert len(log["plat"]) > 500 and len(model) > 500   # homing, coarse and fine moves
     assert rtl == model[:len(rtl)] and len(model) - len(rtl) <= 1, \
         next(((a, b) for a, b in zip(rtl, model) if a != b), (len(rtl), len(model)))
 
 
 def test_selftest_records_match_model(selftest_log):
     log = selftest_log
-    c = compare(log, emulator=P.EMU_PARAMS, rates=model_rates(log["plat"]))
+    c = compare(log, emulator=P.EMU_PARAMS, rates=model_rates(log))
     assert not log["faults"], log["faults"]
     assert not c["mismatch"], c["mismatch"][:5]
     assert len(c["rtl"]) >= 60 and any(r["plat_moving"] for r in c["rtl"])
