@@ -16,7 +16,8 @@ table's share is ``Omega_e cos(LATITUDE) cos h(c) + BIAS`` (rad/s; the twin's
 ``q``. In the emulator's unit (2^-64 count per tick, ``hdl.emulator``'s ``rlg_rate``) it is
 rounded to ``entry << shift``, ``entry`` a signed :data:`ENTRY_WIDTH`-bit table value
 (:func:`rate_table`). The gateware gives the entry of the emulator's platform count
-:data:`LATENCY` ticks later (:func:`reference_rates`, the bit-exact model).
+:data:`LATENCY` ticks later, and 0 until the instrument's bias motor has first been enabled
+(:func:`reference_rates`, the bit-exact model).
 
 **Quantisation.** An entry is the exact rate rounded to ``2**shift`` (``shift`` the smallest that
 holds the largest rate in ``ENTRY_WIDTH`` bits), so each position's rate is off by at most half

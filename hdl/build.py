@@ -202,7 +202,7 @@ def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
     _relative_sources(plan)
     build_hash = _plan_hash(plan)
     platform = make_platform()
-    clock = system_clock(platform)
+    clock = system_clock(platform, variant=variant)
     top = AcquisitionTop(variant=variant, build_hash=int(build_hash[:16], 16))
     plan = platform.build(top, name="top", build_dir=str(out_dir), do_build=False,
                           nextpnr_opts=NEXTPNR_OPTS, script_after_read=YOSYS_AFTER_READ)

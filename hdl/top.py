@@ -17,7 +17,7 @@ from .core import AcquisitionCore
 from .record_dump import RecordDump
 from .uart import UARTTransmitter
 
-__all__ = ["SystemClock", "SYSTEM_CLOCKS", "system_clock", "AcquisitionTop", "VARIANTS",
+__all__ = ["SystemClock", "SYSTEM_CLOCKS", "SELFTEST_CLOCKS", "system_clock", "AcquisitionTop", "VARIANTS",
            "INPUT_NAMES", "OUTPUT_NAMES"]
 
 #: What a top contains: "bringup" is the acquisition core with a raw record dump on the UART
@@ -72,10 +72,25 @@ SYSTEM_CLOCKS = {
 }
 
 
-def system_clock(platform):
-    """The :class:`SystemClock` for ``platform`` (an ECP5 or iCE40 amaranth platform)."""
+#: The self-test board's clock where it differs from :data:`SYSTEM_CLOCKS`: on the ECP5 the
+#: instrument emulator's 64-bit table-velocity logic (its ramp tests and the velocity registers'
+#: enable, one tick each) reaches about 84 MHz beside the instrument, so the self-test runs at
+#: 75 MHz (`yowasp-ecppll -i 25 -o 75`: feedback divisor 3, CLKOP divisor 8, VCO 600 MHz).
+SELFTEST_CLOCKS = {
+    "ecp5": SystemClock(
+        family="ecp5", f_in_hz=25e6, f_out_hz=75e6, primitive="EHXPLLL",
+        tool="yowasp-ecppll -i 25 -o 75",
+        params=dict(CLKI_DIV=1, CLKFB_DIV=3, CLKOP_DIV=8, CLKOP_CPHASE=4, CLKOP_FPHASE=0)),
+}
+
+
+def system_clock(platform, *, variant="bringup"):
+    """The :class:`SystemClock` for ``platform`` (an ECP5 or iCE40 amaranth platform) and the
+    top's ``variant`` (:data:`SELFTEST_CLOCKS` for the self-test where it has one)."""
     if isinstance(platform, LatticePlatform) and platform.family == "ecp5":
         clock = SYSTEM_CLOCKS["ecp5"]
+        if variant == "selftest":
+            clock = SELFTEST_CLOCKS["ecp5"]
     elif isinstance(platform, SiliconBluePlatform):
         clock = SYSTEM_CLOCKS["ice40"]
     else:
@@ -143,7 +158,7 @@ class AcquisitionTop(Elaboratable):
 
     def elaborate(self, platform):
         m = Module()
-        clock = self.clock = system_clock(platform)
+        clock = self.clock = system_clock(platform, variant=self.variant)
         f_clk = clock.f_out_hz
 
         # Clock and reset.

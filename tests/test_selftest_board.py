@@ -144,3 +144,16 @@ def test_open_session_on_a_selftest_board(monkeypatch, flags):
         assert s.inst == HS.instrument() and s.truth == HS.truth()
     with pytest.raises(UsageError, match="self-test"):
         host.session.open_session(device="fake", latitude=math.radians(45.0))
+
+
+def test_selftest_clock_is_a_pll_setting():
+    """The ECP5 self-test's PLL makes its clock from the oscillator, its VCO in 400-800 MHz
+    (the ECP5 EHXPLLL's range) and the UART divisor at 3 Mbaud whole."""
+    from contract.params import BAUD
+    from hdl.top import SELFTEST_CLOCKS, SYSTEM_CLOCKS
+    clock = SELFTEST_CLOCKS["ecp5"]
+    p = clock.params
+    assert clock.f_in_hz == SYSTEM_CLOCKS["ecp5"].f_in_hz
+    assert clock.f_in_hz * p["CLKFB_DIV"] / p["CLKI_DIV"] == clock.f_out_hz
+    assert 400e6 <= clock.f_out_hz * p["CLKOP_DIV"] <= 800e6
+    assert clock.f_out_hz % BAUD == 0
