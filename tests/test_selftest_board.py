@@ -106,7 +106,6 @@ def test_board_flag():
     assert BoardFlag.SELFTEST not in (BoardFlag.SIMULATED | BoardFlag.RTL)
 
 
-@pytest.mark.synthesis        # about 12 s each: with the bitstream tests, not in make test-fast
 @pytest.mark.parametrize("board", ["ulx3s-25f", "icehx8k-evn"])
 def test_selftest_top_elaborates(board):
     from amaranth.back import rtlil
