@@ -31,7 +31,7 @@ test-fast: install
 sim: install
 	$(PY) -m pytest $(XDIST) -m cocotb
 
-## one bitstream and its report: make bitstream BOARD=ulx3s-25f | icehx8k-evn [VARIANT=instrument]
+## one bitstream and its report: make bitstream BOARD=ulx3s-25f | icehx8k-evn [VARIANT=instrument | selftest]
 VARIANT ?= bringup
 bitstream: install
 	$(PY) -m hdl.build $(BOARD) --variant $(VARIANT)
