@@ -17,8 +17,8 @@ from .core import AcquisitionCore
 from .record_dump import RecordDump
 from .uart import UARTTransmitter
 
-__all__ = ["SystemClock", "SYSTEM_CLOCKS", "SELFTEST_CLOCKS", "system_clock", "AcquisitionTop", "VARIANTS",
-           "INPUT_NAMES", "OUTPUT_NAMES"]
+__all__ = ["SystemClock", "SYSTEM_CLOCKS", "SELFTEST_CLOCKS", "system_clock", "AcquisitionTop",
+           "VARIANTS", "INPUT_NAMES", "OUTPUT_NAMES"]
 
 #: What a top contains: "bringup" is the acquisition core with a raw record dump on the UART
 #: (no commands, motors off); "instrument" is the whole board (hdl.instrument); "selftest" is the
@@ -196,24 +196,33 @@ class AcquisitionTop(Elaboratable):
             self._bringup(m, platform, f_clk)
         return m
 
+    def _instrument_params(self, f_clk, clock, *, board_flags=0):
+        """The whole board's :class:`hdl.instrument.InstrumentParams` for ``clock``'s family.
+
+        The accumulator's operand register and the record register in front of the FIFO are
+        needed at 100 MHz only (ECP5), not at 48 (iCE40, short of logic cells); there the
+        decoders count with one adder, the record FIFO is kept in lanes that pick the link's
+        bytes, and the motion takes its configuration without register stages (fewer cells, the
+        same behaviour; the ECP5's netlist stays as it was)."""
+        from .instrument import InstrumentParams
+        fast = clock.family == "ecp5"
+        p = self.params
+        return InstrumentParams(
+            clock_hz=round(f_clk), baud=self.baud, build_hash=self.build_hash,
+            board_flags=board_flags,
+            core=replace(p, record_stage=p.record_stage and fast,
+                         mark_lookahead=p.mark_lookahead and fast,
+                         decoder_one_adder=p.decoder_one_adder or not fast,
+                         record_lanes=p.record_lanes or not fast),
+            acc_registered_operand=fast, motion_registered_ramp=fast,
+            motion_config_stages=2 if fast else 0)
+
     def _instrument(self, m, platform, f_clk, clock):
         """The whole board: :class:`hdl.instrument.Instrument`."""
-        from .instrument import Instrument, InstrumentParams, INPUT_PINS, OUTPUT_PINS
+        from .instrument import Instrument, INPUT_PINS, OUTPUT_PINS
         assert (INPUT_PINS, OUTPUT_PINS) == (INPUT_NAMES, OUTPUT_NAMES)
         self.divisor = round(f_clk / self.baud)
-        # the accumulator's operand register and the record register in front of the FIFO are
-        # needed at 100 MHz only (ECP5), not at 48 (iCE40, short of logic cells); there the
-        # decoders count with one adder and the motion takes its configuration without register
-        # stages (cells fewer; the ECP5's netlist stays as it was)
-        fast = clock.family == "ecp5"
-        m.submodules.instrument = inst = Instrument(params=InstrumentParams(
-            clock_hz=round(f_clk), baud=self.baud, build_hash=self.build_hash,
-            core=replace(self.params, record_stage=self.params.record_stage and fast,
-                         mark_lookahead=self.params.mark_lookahead and fast,
-                         decoder_one_adder=self.params.decoder_one_adder or not fast,
-                         record_lanes=self.params.record_lanes or not fast),
-            acc_registered_operand=fast, motion_registered_ramp=fast,
-            motion_config_stages=2 if fast else 0))
+        m.submodules.instrument = inst = Instrument(params=self._instrument_params(f_clk, clock))
         for name in PIN_NAMES + INPUT_NAMES:
             m.d.comb += getattr(inst, name).eq(self._input(m, platform, name))
         for name in OUTPUT_NAMES:
@@ -226,16 +235,9 @@ class AcquisitionTop(Elaboratable):
         the encoder, e-stop and fault pins unused, the motor outputs held inactive (low)."""
         from contract.registers import BoardFlag
         from contract.selftest import INSTRUMENT
-        from .instrument import InstrumentParams
         from .selftest import SelftestBoard
         self.divisor = round(f_clk / self.baud)
-        ecp5 = clock.family == "ecp5"
-        core = replace(self.params, record_stage=self.params.record_stage and ecp5,
-                       mark_lookahead=self.params.mark_lookahead and ecp5)
-        params = InstrumentParams(clock_hz=round(f_clk), baud=self.baud, core=core,
-                                  build_hash=self.build_hash, board_flags=int(BoardFlag.SELFTEST),
-                                  acc_registered_operand=ecp5, motion_registered_ramp=ecp5,
-                                  motion_config_stages=1 + ecp5)
+        params = self._instrument_params(f_clk, clock, board_flags=int(BoardFlag.SELFTEST))
         m.submodules.selftest = board = SelftestBoard(params=params, instrument=INSTRUMENT)
         self._link_and_leds(m, platform, board)
         for name in OUTPUT_NAMES:
