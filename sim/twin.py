@@ -137,8 +137,9 @@ def build_setup(preset="paper", *, seed=None, overrides=None, fast_moves=True):
         quad_skew=round(r.quad_skew * ONE),
         theta0=int(rng.integers(0, 1 << 62)) << 2,
         phi0=0,
-        # the middle of the power-on count, ``platform.start_angle`` from the index
-        pi0=round((pl.index_pos + pl.start_counts) * PLAT_ONE) + PLAT_ONE // 2,
+        # the middle of the power-on count, ``platform.start_angle`` from the index (the count
+        # it falls in: the host takes a still platform at the middle of its count)
+        pi0=(pl.index_pos + math.floor(pl.start_counts)) * PLAT_ONE + PLAT_ONE // 2,
         ripple=ripple_offsets(tb, clock_hz=clock),
     )
     ident = {

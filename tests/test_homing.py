@@ -181,6 +181,14 @@ def test_start_angle_places_the_platform_and_defaults_to_the_index():
         sim.twin.build_setup("paper", overrides={"platform.start_angle": 400})
 
 
+def test_a_start_angle_between_counts_stands_in_the_middle_of_its_count():
+    # 105° of a 1024-count encoder is count 298.67: the platform stands at 298.5, where the
+    # host takes a still platform to be (it was at 299.17: a third of a count, 7′, off)
+    setup = sim.twin.build_setup("paper", seed=1, overrides={"platform.start_angle": 105,
+                                                             "platform.encoder_cpr_log2": 10})
+    assert setup.emulator.pi0 == (298 << 32) + (1 << 31)
+
+
 def test_core_is_homed_when_a_fast_move_passes_the_index_not_before():
     """Polled during a fast move 20° across the index (it stands 10° before it), the core's
     plat_homed turns on when the platform has passed the index, while the move goes on."""
