@@ -5,7 +5,12 @@ from dataclasses import dataclass, asdict
 
 __all__ = ["CoreParams", "TIMEBASE_WIDTH", "COUNT_WIDTH", "PHASE_WIDTH", "SEQ_WIDTH",
            "ERROR_COUNTER_WIDTH", "LOST_COUNT_WIDTH", "LOST_TOTAL_WIDTH", "SYNC_STAGES",
-           "TURNS_WIDTH", "TIMEOUT_WIDTH", "REVERSALS_WIDTH", "PIN_NAMES", "BAUD", "velocity_cap"]
+           "TURNS_WIDTH", "TIMEOUT_WIDTH", "REVERSALS_WIDTH", "PIN_NAMES", "BAUD", "velocity_cap",
+           "OMEGA_E"]
+
+#: Earth's sidereal rotation rate (WGS 84 / IERS), rad/s: the host's solution, the twin's
+#: physics and the self-test board's rate table all take it from here.
+OMEGA_E = 7.2921150e-5
 
 #: Width of the free-running time base, in bits (ticks of the system clock).
 TIMEBASE_WIDTH = 64

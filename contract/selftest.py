@@ -31,8 +31,9 @@ import math
 from dataclasses import dataclass
 
 from .emulator import EmulatorParams, ONE, PLAT_ONE
+from .params import OMEGA_E
 
-__all__ = ["TRUE_AZIMUTH", "LATITUDE", "BIAS", "OMEGA_E", "ENTRY_WIDTH", "LATENCY",
+__all__ = ["TRUE_AZIMUTH", "LATITUDE", "BIAS", "ENTRY_WIDTH", "LATENCY",
            "SelftestInstrument",
            "INSTRUMENT", "heading", "rate_table", "reference_rates", "azimuth_quantisation"]
 
@@ -42,8 +43,6 @@ TRUE_AZIMUTH = math.radians(123.4567)
 LATITUDE = math.radians(28.2)
 #: The emulated gyro's constant bias, rad/s (0.2 °/h).
 BIAS = math.radians(0.2) / 3600
-#: Earth rate, rad/s (the value of ``sim.physics.earth.OMEGA_E``; a test compares them).
-OMEGA_E = 7.2921150e-5
 #: Bits of a rate-table entry (signed).
 ENTRY_WIDTH = 20
 #: Ticks from a platform count to its entry's rate (the ROM's read and one register).

@@ -8,12 +8,12 @@ clock (``clock_hz``); :func:`counts_per_tick_to_rad_s` joins the two.
 import math
 import re
 
+from contract.params import OMEGA_E
+
 __all__ = ["OMEGA_E", "DEG", "ARCMIN", "ARCSEC", "DEG_PER_H", "deg", "from_deg", "arcsec",
            "from_arcsec", "arcmin", "from_arcmin", "deg_per_h", "from_deg_per_h", "wrap_2pi",
            "wrap_pi", "counts_per_tick_to_rad_s", "format_dms", "format_arcsec", "parse_angle"]
 
-#: Earth's rotation rate (WGS-84), rad/s.
-OMEGA_E = 7.2921150e-5
 #: One degree, rad.
 DEG = math.pi / 180.0
 #: One arc-minute, rad.

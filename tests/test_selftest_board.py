@@ -12,11 +12,7 @@ from contract.emulator import ONE
 from contract.registers import BoardFlag
 from host import selftest as HS
 from host.output import format_result
-from sim.physics.earth import OMEGA_E, earth_rate
-
-
-def test_omega_e_is_the_twins():
-    assert ST.OMEGA_E == OMEGA_E
+from sim.physics.earth import earth_rate
 
 
 @pytest.mark.parametrize("clock_hz", [100_000_000, 48_000_000, 1_000_000])
@@ -108,7 +104,6 @@ def test_board_flag():
 
 @pytest.mark.parametrize("board", ["ulx3s-25f", "icehx8k-evn"])
 def test_selftest_top_elaborates(board):
-    from amaranth.back import rtlil
     from hdl.build import BOARDS, load_pinout, pinout_resources
     from hdl.top import AcquisitionTop
     b = BOARDS[board]

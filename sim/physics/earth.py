@@ -10,10 +10,10 @@ the level frame rotated so that its up direction points there. With no tilt the 
 
 import numpy as np
 
+from contract.params import OMEGA_E
+
 __all__ = ["OMEGA_E", "earth_rate_ned", "axis_vector", "earth_rate"]
 
-#: Earth's sidereal rotation rate, rad/s (WGS 84 / IERS value).
-OMEGA_E = 7.2921150e-5
 
 
 def earth_rate_ned(latitude):

@@ -19,6 +19,7 @@ import time
 import pytest
 
 from contract import selftest as ST
+from contract.params import OMEGA_E
 from hdl.selftest import SelftestBoard
 from runner import Bench, cocotb_tests
 from twin_top import TWIN_PROBES
@@ -82,7 +83,7 @@ def test_selftest_find_gives_the_emulated_azimuth(selftest_log):
     t_cycle = cycle_ticks(log["records"]) / P.CLOCK_HZ
     q = P.SPEC.q * math.sqrt(2.0 / 12.0)
     var = [(q / (c * t_cycle)) ** 2 for c in res["cycles_per_position"]]
-    sigma = math.sqrt(sum(var)) / (2 * ST.OMEGA_E * math.cos(ST.LATITUDE))
+    sigma = math.sqrt(sum(var)) / (2 * OMEGA_E * math.cos(ST.LATITUDE))
     tol = 4 * sigma + ST.azimuth_quantisation(P.SPEC, P.CLOCK_HZ)
     print(f"\nself-test find: error {math.degrees(err) * 3600:.2f}″, tolerance "
           f"{math.degrees(tol) * 3600:.2f}″ (σ quantisation {math.degrees(sigma) * 3600:.2f}″), "
