@@ -57,11 +57,12 @@ PNR_TIMEOUT_S = 1000
 #: The fmax the seed sweep aims for, as a multiple of the system clock, by variant and family: a
 #: 20 % margin for the bring-up core (its test asks for 120 MHz on the ECP5); 10 % for the whole
 #: instrument on the ECP5 (110 MHz at its 100 MHz clock, the target of issue 16; its default seed
-#: places at about 120 MHz, and every further seed costs a 2-3 min run in every build); and for
-#: the whole instrument on the iCE40 its clock (it fills 90 % of the device); for the self-test
-#: board (the instrument plus its emulator) its clock on both, which is all a self-test needs. A
-#: build that reaches it on no seed keeps its best seed.
-FMAX_GOAL = {"bringup": {"ecp5": 1.2, "ice40": 1.2}, "instrument": {"ecp5": 1.1, "ice40": 1.0},
+#: places at about 120 MHz, and every further seed costs a 2-3 min run in every build); and 10 %
+#: for the whole instrument on the iCE40 too (52.8 MHz at its 48 MHz clock: the sweep goes on
+#: only when seed 1 falls short); for the self-test board (the instrument plus its emulator) its
+#: clock on both, which is all a self-test needs. A build that reaches it on no seed keeps its
+#: best seed.
+FMAX_GOAL = {"bringup": {"ecp5": 1.2, "ice40": 1.2}, "instrument": {"ecp5": 1.1, "ice40": 1.1},
              "selftest": {"ecp5": 1.0, "ice40": 1.0}}
 
 
