@@ -57,11 +57,25 @@ class Link(wiring.Component):
         0 in every other; the byte is picked from the OR of the lanes. The frames are the
         same, byte for byte and cycle for cycle on the wire (a byte waits a cycle more in the
         link, which holds three ahead of the UART).
+
+    With ``one_buffer`` (the iCE40's, one block RAM fewer) the receive and the transmit buffer
+    are the two halves of one memory: the deframer writes the receive half only while the
+    executor is idle (``hold`` low), the executor reads it and writes the transmit half only
+    while busy, and the transmit half is read only while the response is sent (the executor
+    then reads nothing), so the one write port and the one read port are never wanted twice at
+    once; the same frames, cycle for cycle.
+
+    With ``held_bus`` (the iCE40's) ``addr`` holds from one read or write to the next and
+    ``w_data`` is the executor's word register (a STREAM's enable bit) instead of a register of
+    its own: both hold for the cycle after ``w_en``, which the register file's rw copy (hdl.regfile
+    ``rw_ram``) writes its high half in. Writes reach the register file in the same cycles.
     """
 
-    def __init__(self, *, regs=REGISTERS, record_lanes=False):
+    def __init__(self, *, regs=REGISTERS, record_lanes=False, one_buffer=False, held_bus=False):
         self.regs = regs
         self.record_lanes = record_lanes
+        self.one_buffer = one_buffer
+        self.held_bus = held_bus
         lanes = {"rec_lanes": Out(RECORD_BYTES // 2)} if record_lanes else {}
         super().__init__({
             **lanes,
@@ -96,12 +110,15 @@ class Link(wiring.Component):
             self.framing_errors.eq(deframer.framing_errors), self.busy_drops.eq(deframer.busy_drops),
         ]
 
-        m.submodules.rxbuf = rxbuf = memory.Memory(shape=8, depth=BUFFER_DEPTH, init=[])
-        m.submodules.txbuf = txbuf = memory.Memory(shape=8, depth=BUFFER_DEPTH, init=[])
-        rx_w = rxbuf.write_port()
-        rx_r = rxbuf.read_port()
-        tx_w = txbuf.write_port()
-        tx_r = txbuf.read_port()
+        if self.one_buffer:
+            rx_w, rx_r, tx_w, tx_r = self._one_buffer(m)
+        else:
+            m.submodules.rxbuf = rxbuf = memory.Memory(shape=8, depth=BUFFER_DEPTH, init=[])
+            m.submodules.txbuf = txbuf = memory.Memory(shape=8, depth=BUFFER_DEPTH, init=[])
+            rx_w = rxbuf.write_port()
+            rx_r = rxbuf.read_port()
+            tx_w = txbuf.write_port()
+            tx_r = txbuf.read_port()
         m.d.comb += [rx_w.addr.eq(deframer.buf_addr), rx_w.data.eq(deframer.buf_data),
                      rx_w.en.eq(deframer.buf_en)]
 
@@ -134,8 +151,13 @@ class Link(wiring.Component):
         # flip-flops): reads and writes reach the register file one cycle after the executor
         bus = wiring.Signature({"addr": Out(range(regs.size)), "r_en": Out(1), "w_en": Out(1),
                                 "w_data": Out(32)}).create(path=("bus",))
-        m.d.sync += [self.addr.eq(bus.addr), self.r_en.eq(bus.r_en), self.w_en.eq(bus.w_en),
-                     self.w_data.eq(bus.w_data)]
+        if self.held_bus:                # see the class doc; w_data below, with the executor
+            with m.If(bus.r_en | bus.w_en):
+                m.d.sync += self.addr.eq(bus.addr)
+            m.d.sync += [self.r_en.eq(bus.r_en), self.w_en.eq(bus.w_en)]
+        else:
+            m.d.sync += [self.addr.eq(bus.addr), self.r_en.eq(bus.r_en), self.w_en.eq(bus.w_en),
+                         self.w_data.eq(bus.w_data)]
 
         def emit(value):
             m.d.comb += [tx_w.data.eq(value), tx_w.en.eq(1)]
@@ -147,6 +169,11 @@ class Link(wiring.Component):
         is_read, is_write, is_stream = Signal(), Signal(), Signal()
         last_tag = Signal(8)             # tag of the last command executed (0: none yet)
         is_resend = Signal()             # this frame's tag is last_tag
+        if self.held_bus:
+            # what WRITE_WORD (word) and DECODE (a STREAM's bit) put on the bus, from the
+            # registers themselves: word holds for the two cycles after WRITE_WORD, hdr and
+            # is_stream for the whole command
+            m.d.comb += self.w_data.eq(Mux(is_stream, hdr[24], word))
 
         with m.FSM(name="executor"):
             with m.State("IDLE"):
@@ -311,6 +338,8 @@ class Link(wiring.Component):
         fetched = Signal(2)          # 0: address set, 1: memory output valid, 2: byte registered
         started = Signal()
         m.d.comb += [tx_r.addr.eq(idx), send_busy.eq(started)]
+        if self.one_buffer:
+            m.d.comb += self._tx_reading.eq(started)
         with m.If(send_go):
             m.d.sync += [started.eq(1), idx.eq(0), fetched.eq(0)]
         byte = Signal(8)
@@ -400,6 +429,30 @@ class Link(wiring.Component):
                 with m.If(rf_last):
                     m.d.sync += [own_rf.eq(0), popping.eq(~rf_fault)]
         return m
+
+    def _one_buffer(self, m):
+        """``one_buffer``: the receive buffer (addresses 0..255) and the transmit buffer (256..)
+        in one memory. Returns ports with the two buffers' ``addr``, ``data`` and ``en``: the
+        write port is the transmit buffer's when it writes, else the receive buffer's; the read
+        port reads the transmit buffer while ``_tx_reading``, else the receive buffer."""
+        # named ``storage`` (hdl.toolchain ``YOSYS_AFTER_READ``): a byte read in the cycle it is
+        # written is never used (the receive half is written only while the executor is idle,
+        # the transmit half only before it is read)
+        m.submodules.storage = buf = memory.Memory(shape=8, depth=2 * BUFFER_DEPTH, init=[])
+        w, r = buf.write_port(), buf.read_port()
+        abits = (BUFFER_DEPTH - 1).bit_length()
+        port = wiring.Signature({"addr": Out(abits), "data": Out(8), "en": Out(1)})
+        rx_w, tx_w = port.create(path=("rx_w",)), port.create(path=("tx_w",))
+        rx_r, tx_r = port.create(path=("rx_r",)), port.create(path=("tx_r",))
+        self._tx_reading = Signal()
+        m.d.comb += [
+            w.en.eq(rx_w.en | tx_w.en),
+            w.addr.eq(Mux(tx_w.en, Cat(tx_w.addr, 1), Cat(rx_w.addr, 0))),
+            w.data.eq(Mux(tx_w.en, tx_w.data, rx_w.data)),
+            r.addr.eq(Mux(self._tx_reading, Cat(tx_r.addr, 1), Cat(rx_r.addr, 0))),
+            rx_r.data.eq(r.data), tx_r.data.eq(r.data),
+        ]
+        return rx_w, rx_r, tx_w, tx_r
 
     def _lane_bytes(self, m, rf_fault, fault_sent, rf_full):
         """``record_lanes``: a frame's bytes from the record FIFO's lanes (see ``rec_lanes``).
