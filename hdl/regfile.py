@@ -7,8 +7,8 @@ pulsing for one cycle per write. The link reaches them through a word bus. Regis
 per read, the cycle after the request), e.g. the accumulator's sums in block RAM.
 """
 
-from amaranth import Module, Signal, Cat, Mux, Array
-from amaranth.lib import wiring
+from amaranth import Module, Signal, Cat, Const, Mux, Array
+from amaranth.lib import wiring, memory
 from amaranth.lib.wiring import In, Out
 
 from contract.registers import REGISTERS, Access
@@ -49,11 +49,30 @@ class RegisterFile(wiring.Component):
         That register's whole value, the cycle after ``ext_r_en``. The shadow takes its other
         words then, so a later word of it is to be read at least two cycles after the first
         (the link reads one word in nine cycles).
+
+    With ``rw_ram`` (the iCE40's: logic cells fewer, one block RAM more) the ``rw`` words are
+    read back from a copy in a 16-bit memory instead of through the read multiplexer: a write
+    puts its low half (masked to the register's width) in the copy in its cycle and its high
+    half in the next, in which ``addr`` and ``w_data`` are to hold (hdl.link ``held_bus``); a
+    read takes the low half in its second cycle and the high half in its third. A word not
+    written since reset reads from the memory's second half, which holds the reset values and is
+    never written (a flip-flop per word says which). The ``ro`` registers named in ``constants``
+    (name: value; only with ``rw_ram``) have no port: their words are read from that half too
+    (a wide one's first word still takes the shadow's ownership). The same words, cycle for
+    cycle, provided reads are two cycles apart and writes too (the link's are nine and
+    seven).
     """
 
-    def __init__(self, *, regs=REGISTERS, external=()):
+    def __init__(self, *, regs=REGISTERS, external=(), rw_ram=False, constants=None):
         self.regs = regs
         self.external = tuple(external)
+        self.rw_ram = rw_ram
+        self.constants = dict(constants or {})
+        if self.constants and not rw_ram:
+            raise ValueError("constants are kept in the rw copy (rw_ram)")
+        for name in self.constants:
+            if regs[name].access is not Access.RO or name in self.external:
+                raise ValueError(f"constant register {name} is not ro or is external")
         for name in self.external:
             if regs[name].access is not Access.RO:
                 raise ValueError(f"external register {name} is not ro")
@@ -67,7 +86,7 @@ class RegisterFile(wiring.Component):
                 "ext_r_data": In(32 * max(regs[name].words for name in self.external)),
             })
         for reg in regs:
-            if reg.name in self.external:
+            if reg.name in self.external or reg.name in self.constants:
                 continue
             if reg.access is Access.RO:
                 members[port_name(reg)] = In(reg.width)
@@ -97,6 +116,8 @@ class RegisterFile(wiring.Component):
         words = {}
         for reg in self.regs:
             if reg.access is Access.CMD or reg in ext:
+                continue
+            if self.rw_ram and (reg.access is Access.RW or reg.name in self.constants):
                 continue
             port = getattr(self, port_name(reg))
             padded = Cat(port, Signal(reg.words * 32 - reg.width))
@@ -129,8 +150,10 @@ class RegisterFile(wiring.Component):
                     m.d.sync += owner.eq(index)
                     if reg in ext:
                         m.d.sync += ext_first.eq(1)
-                    else:
+                    elif reg.name not in self.constants:
                         m.d.sync += shadow.eq(getattr(self, port_name(reg))[32:])
+                if reg.name in self.constants:   # its words from the rw copy, always the same
+                    continue
                 for k in range(1, reg.words):
                     with m.If((raddr == reg.address + k) & (owner == index)):
                         m.d.sync += [sh_hit.eq(1), sh_k.eq(k - 1)]
@@ -144,7 +167,13 @@ class RegisterFile(wiring.Component):
             m.d.sync += [ext_req.eq(0), ext_first.eq(0)]
         # stage 2: internal words (and the shadow's), and the external read
         r_int = Signal(32)
-        m.d.sync += r_int.eq(Mux(sh_hit, shadow.word_select(sh_k, 32), Array(groups)[high]))
+        r_next = Mux(sh_hit, shadow.word_select(sh_k, 32), Array(groups)[high])
+        if self.rw_ram:                          # the rw copy's low half now, its high half next
+            rw_half = self._rw_copy(m, r_en, raddr)
+            r_next = r_next | rw_half
+        m.d.sync += r_int.eq(r_next)
+        if self.rw_ram:
+            r_int = r_int | Cat(Const(0, 16), rw_half)
         if ext:
             ext_words = max(reg.words for reg in ext)
             ext_hit, ext_first2 = Signal(ext_words), Signal()      # ext_hit: one-hot word read
@@ -177,3 +206,66 @@ class RegisterFile(wiring.Component):
                         with m.Case(reg.address + k):
                             m.d.sync += port[lo:hi].eq(self.w_data[:hi - lo])
         return m
+
+    def _rw_copy(self, m, r_en, raddr):
+        """``rw_ram``: the copy of the ``rw`` words (see the class doc). ``r_en``, ``raddr``:
+        the read request, registered. Returns the memory's read data: the low half of the word
+        read in the cycle after ``r_en`` (with the groups, into ``r_int``), its high half in the
+        next (into ``r_data``); 0 for a word not rw."""
+        rw_words = [(reg, k) for reg in self.regs if reg.access is Access.RW
+                    for k in range(reg.words)]
+        const_words = [(reg, k) for reg in self.regs if reg.name in self.constants
+                       for k in range(reg.words)]
+        none = 31                                # the index of no rw word: a copy of 0s
+        assert len(rw_words) + len(const_words) < none
+        # memory word: half | index << 1 | from_reset << 6; the constants after the rw words,
+        # in the reset half only
+        init = [0] * 128
+        for i, (reg, k) in enumerate(rw_words + const_words):
+            full = self.constants.get(reg.name, reg.reset)
+            value = (full >> 32 * k) & ((1 << min(32, reg.width - 32 * k)) - 1)
+            init[1 << 6 | i << 1], init[1 << 6 | i << 1 | 1] = value & 0xFFFF, value >> 16
+        # named ``storage`` (hdl.toolchain ``YOSYS_AFTER_READ``): with reads and writes two
+        # cycles apart no read is of the entry written in its cycle
+        m.submodules.storage = mem = memory.Memory(shape=16, depth=128, init=init)
+        wr, rd = mem.write_port(), mem.read_port()
+        written = Signal(len(rw_words))          # the word has been written since reset
+
+        # write: the low half now, the high half in the next cycle (any address: a word not
+        # rw goes to index ``none`` of the written half, which is never read)
+        w_idx, w_mask = Signal(5), Signal(32)
+        m.d.comb += [w_idx.eq(none), w_mask.eq(0)]
+        with m.Switch(self.addr):
+            for i, (reg, k) in enumerate(rw_words):
+                with m.Case(reg.address + k):
+                    m.d.comb += [w_idx.eq(i), w_mask.eq((1 << min(32, reg.width - 32 * k)) - 1)]
+        hi_pend = Signal()                       # addr and w_data still the write's
+        m.d.sync += hi_pend.eq(self.w_en)
+        with m.If(self.w_en):
+            with m.Switch(self.addr):
+                for i, (reg, k) in enumerate(rw_words):
+                    with m.Case(reg.address + k):
+                        m.d.sync += written[i].eq(1)
+        masked = self.w_data & w_mask
+        m.d.comb += [
+            wr.en.eq(self.w_en | hi_pend),
+            wr.addr.eq(Cat(hi_pend, w_idx, 0)),
+            wr.data.eq(Mux(hi_pend, masked[16:], masked[:16])),
+        ]
+
+        # read: the low half's address from the request, the high half's from its registers
+        r_idx, r_reset = Signal(5), Signal()
+        m.d.comb += [r_idx.eq(none), r_reset.eq(1)]
+        with m.Switch(raddr):
+            for i, (reg, k) in enumerate(rw_words):
+                with m.Case(reg.address + k):
+                    m.d.comb += [r_idx.eq(i), r_reset.eq(~written[i])]
+            for i, (reg, k) in enumerate(const_words, start=len(rw_words)):
+                with m.Case(reg.address + k):
+                    m.d.comb += r_idx.eq(i)
+        idx_r, reset_r = Signal(5), Signal()
+        with m.If(r_en):
+            m.d.sync += [idx_r.eq(r_idx), reset_r.eq(r_reset)]
+        m.d.comb += rd.addr.eq(Mux(r_en, Cat(0, r_idx, r_reset), Cat(1, idx_r, reset_r)))
+        # (the groups and the shadow give 0 when an rw word is read)
+        return rd.data

@@ -36,7 +36,9 @@ NEXTPNR_OPTS = ["--timing-allow-fail", "--seed", "1", "--report", NEXTPNR_REPORT
 #: cells). (The accumulator's memory is also named ``storage``. On the iCE40 its one clocked read
 #: port serves the sequencer, which never reads the word it writes, and the host, whose read of
 #: that word holds the write back. On the ECP5 both its read ports are asynchronous (LUT RAM), so
-#: there is nothing to mark: only clocked read ports are selected.)
+#: there is nothing to mark: only clocked read ports are selected. The iCE40's other memories
+#: named so: the register file's rw copy, whose reads and writes come two cycles apart, and the
+#: link's two buffers in one, whose byte read in the cycle it is written is never used.)
 YOSYS_AFTER_READ = [r"setparam -set COLLISION_X_MASK 1'1 t:$memrd_v2 r:MEMID=\storage %i "
                     r"r:CLK_ENABLE=1 %i"]
 
