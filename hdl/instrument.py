@@ -52,6 +52,12 @@ class InstrumentParams:
     #: Register stages of the motion's configuration (hdl.motion ``config_stages``: 2 for fast
     #: clocks; 1 and 0 save 96 flip-flops each).
     motion_config_stages: int = 2
+    #: The link's receive and transmit buffers in one memory (hdl.link ``one_buffer``).
+    link_one_buffer: bool = False
+    #: The rw registers read back from a copy in a memory (hdl.regfile ``rw_ram``: logic cells
+    #: fewer, one block RAM more, the one ``link_one_buffer`` frees on the iCE40), the link's
+    #: bus held for it (hdl.link ``held_bus``).
+    regs_rw_ram: bool = False
     #: BOARD_FLAGS value.
     board_flags: int = 0
     #: BUILD_HASH value (64 bits; see hdl.build).
@@ -100,8 +106,20 @@ class Instrument(wiring.Component):
                                                       config_stages=p.motion_config_stages)
         m.submodules.acc = acc = MovingAverageAccumulator(
             registered_operand=p.acc_registered_operand)
-        m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS)
-        m.submodules.link = link = Link(record_lanes=p.core.record_lanes)
+        # the identification words, constants (in the rw copy's block RAM when there is one)
+        constants = {
+            "MAGIC": REGISTERS["MAGIC"].reset,
+            "PROTOCOL_VERSION": PROTOCOL_VERSION,
+            "GATEWARE_VERSION": REGISTERS["GATEWARE_VERSION"].reset,
+            "BUILD_HASH": p.build_hash & ((1 << 64) - 1),
+            "CLOCK_HZ": p.clock_hz,
+            "BOARD_FLAGS": p.board_flags,
+        }
+        m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS, rw_ram=p.regs_rw_ram,
+                                                constants=constants if p.regs_rw_ram else None)
+        m.submodules.link = link = Link(record_lanes=p.core.record_lanes,
+                                        one_buffer=p.link_one_buffer,
+                                        held_bus=p.regs_rw_ram)
         m.submodules.uart_rx = urx = UARTReceiver(divisor=p.uart_divisor)
         m.submodules.uart_tx = utx = UARTTransmitter(divisor=p.uart_divisor)
 
@@ -204,12 +222,7 @@ class Instrument(wiring.Component):
         # --- status registers (words with bitfields composed from contract.registers) ---
         R = REGISTERS
         status = {
-            "MAGIC": REGISTERS["MAGIC"].reset,
-            "PROTOCOL_VERSION": PROTOCOL_VERSION,
-            "GATEWARE_VERSION": REGISTERS["GATEWARE_VERSION"].reset,
-            "BUILD_HASH": p.build_hash & ((1 << 64) - 1),
-            "CLOCK_HZ": p.clock_hz,
-            "BOARD_FLAGS": p.board_flags,
+            **({} if p.regs_rw_ram else constants),
             "TIMEBASE": core.timebase,
             "RLG_COUNT": core.rlg_count, "BIAS_COUNT": core.bias_count, "PLAT_COUNT": core.plat_count,
             "DECODER_ERRORS": status_word(R["DECODER_ERRORS"], rlg=core.rlg_errors,
@@ -242,7 +255,8 @@ class Instrument(wiring.Component):
         for reg in REGISTERS:
             if reg.name in status:
                 m.d.comb += getattr(regs, reg.name.lower()).eq(status[reg.name])
-            elif reg.access.value == "ro" and reg.name not in ACC_REGISTERS:
+            elif (reg.access.value == "ro" and reg.name not in ACC_REGISTERS
+                  and reg.name not in constants):
                 raise AssertionError(f"status register {reg.name} is not connected")
 
         m.d.comb += self.leds.eq(Cat(inputs["estop"], motion.fault, seq.fault, core.index_seen,

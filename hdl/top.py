@@ -202,8 +202,9 @@ class AcquisitionTop(Elaboratable):
         The accumulator's operand register and the record register in front of the FIFO are
         needed at 100 MHz only (ECP5), not at 48 (iCE40, short of logic cells); there the
         decoders count with one adder, the record FIFO is kept in lanes that pick the link's
-        bytes, and the motion takes its configuration without register stages (fewer cells, the
-        same behaviour; the ECP5's netlist stays as it was)."""
+        bytes, the motion takes its configuration without register stages, and the rw
+        registers read back from a block RAM, the one the link's two buffers in one free (fewer
+        cells, the same behaviour; the ECP5's netlist stays as it was)."""
         from .instrument import InstrumentParams
         fast = clock.family == "ecp5"
         p = self.params
@@ -215,7 +216,8 @@ class AcquisitionTop(Elaboratable):
                          decoder_one_adder=p.decoder_one_adder or not fast,
                          record_lanes=p.record_lanes or not fast),
             acc_registered_operand=fast, motion_registered_ramp=fast,
-            motion_config_stages=2 if fast else 0)
+            motion_config_stages=2 if fast else 0,
+            link_one_buffer=not fast, regs_rw_ram=not fast)
 
     def _instrument(self, m, platform, f_clk, clock):
         """The whole board: :class:`hdl.instrument.Instrument`."""

@@ -19,7 +19,8 @@ PARAMS = InstrumentParams(
 SMALL_PARAMS = replace(
     PARAMS, core=replace(PARAMS.core, record_stage=False, mark_lookahead=False,
                          decoder_one_adder=True, record_lanes=True),
-    acc_registered_operand=False, motion_registered_ramp=False, motion_config_stages=0)
+    acc_registered_operand=False, motion_registered_ramp=False, motion_config_stages=0,
+    link_one_buffer=True, regs_rw_ram=True)
 #: The forms the bench runs: name -> parameters.
 FORMS = {"fast": PARAMS, "small": SMALL_PARAMS}
 

@@ -19,6 +19,11 @@ def ro_value(reg):
     return v & ((1 << reg.width) - 1)
 
 
+#: The identification registers, constants in the board (hdl.instrument).
+CONSTANTS = ("MAGIC", "PROTOCOL_VERSION", "GATEWARE_VERSION", "BUILD_HASH", "CLOCK_HZ",
+             "BOARD_FLAGS")
+
+
 class LinkHarness(wiring.Component):
     rx: In(stream.Signature(8))
     tx: Out(stream.Signature(8))
@@ -28,10 +33,19 @@ class LinkHarness(wiring.Component):
     command: Out(32)
     stream_ctrl: Out(1)
 
+    def __init__(self, *, small=False):
+        #: ``small``: the iCE40's forms, the link's buffers in one memory, its held bus and
+        #: the register file's rw copy (hdl.link ``one_buffer``, ``held_bus``, hdl.regfile
+        #: ``rw_ram``)
+        self.small = small
+        super().__init__()
+
     def elaborate(self, platform):
         m = Module()
-        m.submodules.link = link = Link()
-        m.submodules.regs = regs = RegisterFile()
+        m.submodules.link = link = Link(one_buffer=self.small, held_bus=self.small)
+        # the small form keeps the identification words as constants in the rw copy
+        constants = {name: ro_value(REGISTERS[name]) for name in CONSTANTS} if self.small else {}
+        m.submodules.regs = regs = RegisterFile(rw_ram=self.small, constants=constants)
         wiring.connect(m, wiring.flipped(self.rx), link.rx)
         wiring.connect(m, link.tx, wiring.flipped(self.tx))
         wiring.connect(m, wiring.flipped(self.records), link.records)
@@ -47,7 +61,7 @@ class LinkHarness(wiring.Component):
                     "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops,
                     "LINK_RESENDS": link.resends}
         for reg in REGISTERS:
-            if reg.access is Access.RO:
+            if reg.access is Access.RO and reg.name not in constants:
                 value = counters.get(reg.name, ro_value(reg))
                 m.d.comb += getattr(regs, port_name(reg)).eq(value)
         return m

@@ -121,6 +121,30 @@ async def read_write_registers(dut):
 
 
 @cocotb.test()
+async def rw_registers_after_reset(dut):
+    """Every rw register written, then the board reset: each reads its reset value again (the
+    register file's rw copy, when it has one, forgets what was written), as the model says."""
+    tb = LinkTB(dut)
+    await tb.start()
+    rng = random.Random(2)
+    for i, reg in enumerate(RW):
+        words = [rng.getrandbits(32) | 1 for _ in range(reg.words)]
+        await tb.transact(write_command(2 * i + 1, reg.address, words))
+        await tb.transact(read_command(2 * i + 2, reg.address, reg.words))
+    await FallingEdge(dut.clk)
+    dut.rst.value = 1
+    await tb.cycles(3)
+    await FallingEdge(dut.clk)
+    dut.rst.value = 0
+    tb.regfile = RegisterFileModel(tb._status)
+    tb.model = LinkModel(tb.regfile)
+    for i, reg in enumerate(RW):
+        got = Deframer().feed(await tb.transact(read_command(i + 1, reg.address, reg.words)))
+        value = int.from_bytes(got[0].body[3:], "little")
+        assert value == reg.reset, (reg.name, value)
+
+
+@cocotb.test()
 async def commands_pulse(dut):
     """A write to COMMAND pulses the written bits for exactly one cycle."""
     tb = LinkTB(dut)

@@ -8,9 +8,11 @@ from runner import Bench, cocotb_tests
 pytestmark = pytest.mark.cocotb
 
 
-@pytest.fixture(scope="module")
-def link_bench():
-    return Bench("link_harness", LinkHarness())
+@pytest.fixture(scope="module", params=["fast", "small"])
+def link_bench(request):
+    """The link and register file as the ECP5 builds them ("fast") and as the iCE40 does."""
+    small = request.param == "small"
+    return Bench("link_harness_small" if small else "link_harness", LinkHarness(small=small))
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_link"))
