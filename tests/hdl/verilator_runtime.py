@@ -51,16 +51,20 @@ class SharedRuntime:
 def _runtime_commands(build_dir):
     """The runtime objects of the Verilator build in ``build_dir`` and the commands its
     ``Vtop.mk`` would compile them with: ``(objects, commands)``."""
-    listing = subprocess.run(["make", "-s", "-f", "Vtop.mk", "debug-make"], cwd=build_dir,
-                             check=True, capture_output=True, text=True).stdout
+    # (--no-print-directory: under an outer make, as in `make test`, a make prints the
+    # directory it works in, which differs from bench to bench)
+    listing = subprocess.run(["make", "-s", "--no-print-directory", "-f", "Vtop.mk",
+                              "debug-make"], cwd=build_dir, check=True, capture_output=True,
+                             text=True).stdout
     names = []
     for line in listing.splitlines():
         match = re.match(r"VM_GLOBAL_(FAST|SLOW):(.*)", line)
         if match:
             names += match.group(2).split()
     objects = [f"{name}.o" for name in names]
-    commands = subprocess.run(["make", "-n", "-B", "-f", "Vtop.mk", *objects], cwd=build_dir,
-                              check=True, capture_output=True, text=True).stdout
+    commands = subprocess.run(["make", "-n", "-B", "--no-print-directory", "-f", "Vtop.mk",
+                               *objects], cwd=build_dir, check=True, capture_output=True,
+                              text=True).stdout
     return objects, commands
 
 
