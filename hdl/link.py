@@ -63,7 +63,8 @@ class Link(wiring.Component):
     executor is idle (``hold`` low), the executor reads it and writes the transmit half only
     while busy, and the transmit half is read only while the response is sent (the executor
     then reads nothing), so the one write port and the one read port are never wanted twice at
-    once; the same frames, cycle for cycle.
+    once; the same frames, cycle for cycle. No copies then: the length is ``frame_len`` (set only
+    while idle), a byte sent the memory's read data (``idx`` holds while it is offered).
 
     With ``held_bus`` (the iCE40's) ``addr`` holds from one read or write to the next and
     ``w_data`` is the executor's word register (a STREAM's enable bit) instead of a register of
@@ -125,7 +126,7 @@ class Link(wiring.Component):
         # ---------------- command executor ----------------
         busy = Signal()
         m.d.comb += deframer.hold.eq(busy)
-        length = Signal(9)
+        length = deframer.frame_len if self.one_buffer else Signal(9)
         hdr = Signal(48)                 # content bytes 0..5
         version, ftype, tag = hdr[0:8], hdr[8:16], hdr[16:24]
         base = hdr[24:40]
@@ -178,8 +179,9 @@ class Link(wiring.Component):
         with m.FSM(name="executor"):
             with m.State("IDLE"):
                 with m.If(deframer.frame_valid):
-                    m.d.sync += [busy.eq(1), length.eq(deframer.frame_len), rd_idx.eq(0), got.eq(0),
-                                 out_len.eq(0), k.eq(0), nb.eq(0)]
+                    m.d.sync += [busy.eq(1), rd_idx.eq(0), got.eq(0), out_len.eq(0), k.eq(0), nb.eq(0)]
+                    if not self.one_buffer:
+                        m.d.sync += length.eq(deframer.frame_len)
                     m.next = "HEADER"
             with m.State("HEADER"):
                 # byte rd_idx - 2 is on rx_byte
@@ -342,12 +344,14 @@ class Link(wiring.Component):
             m.d.comb += self._tx_reading.eq(started)
         with m.If(send_go):
             m.d.sync += [started.eq(1), idx.eq(0), fetched.eq(0)]
-        byte = Signal(8)
+        byte = tx_r.data if self.one_buffer else Signal(8)   # (one_buffer: see the class doc)
         with m.Elif(started):
             with m.If(fetched == 0):
                 m.d.sync += fetched.eq(1)                    # tx_r.data holds byte idx next cycle
             with m.Elif(fetched == 1):
-                m.d.sync += [byte.eq(tx_r.data), fetched.eq(2)]
+                m.d.sync += fetched.eq(2)
+                if not self.one_buffer:
+                    m.d.sync += byte.eq(tx_r.data)
             with m.Else():
                 m.d.comb += [resp_src.valid.eq(1), resp_src.payload.data.eq(byte),
                              resp_src.payload.last.eq(idx == send_last)]
