@@ -178,6 +178,7 @@ def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
     report. A timing failure is not an exception: ``report["timing_met"]`` is False.
     """
     board = BOARDS[board_name]
+    source = git_source(Path(__file__).resolve().parent.parent)   # the tree elaborated below
     out_dir = Path(out_dir if out_dir is not None else build_dir(board_name, variant))
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in (out_dir / NEXTPNR_REPORT, out_dir / "report.json", out_dir / "top.bit",
@@ -260,7 +261,7 @@ def build(board_name, out_dir=None, *, variant="bringup", verbose=True):
         "bitstream_sha256": (hashlib.sha256(bitstream.read_bytes()).hexdigest()
                              if bitstream.exists() else None),
         "build_hash": build_hash,
-        "git_commit": git_source(Path(__file__).resolve().parent.parent),
+        "git_commit": source,
         "toolchain_error": None if error is None else f"exit status {error.returncode}",
         "build_time_s": round(t2 - t0, 1),
         "toolchain_time_s": round(t2 - t1, 1),
