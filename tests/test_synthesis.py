@@ -9,8 +9,10 @@ import json
 
 import pytest
 
+from contract.record import RECORD_BYTES
 from hdl.build import (BOARDS, SIGNALS, SEEDS, FMAX_GOAL, load_pinout, check_pinout, pinout_resources,
                        build)
+from hdl.record_fifo import lane_count
 
 #: Minimum fmax of the ECP5 build: 20 % margin over its 100 MHz system clock.
 ECP5_FMAX_MIN_MHZ = 120.0
@@ -167,8 +169,15 @@ def _check_instrument(report, family, device, clock_mhz):
     assert 0 < report["luts_used"] <= report["luts_total"]
     assert report["brams_used"] <= report["brams_total"]
     memories = report["memories"]
-    for name in ("core.fifo.storage", "acc.storage", "link.rxbuf", "link.txbuf"):
+    if family == "ecp5":
+        expected = ["core.fifo.storage", "acc.storage", "link.rxbuf", "link.txbuf"]
+    else:   # the small forms (hdl.top): the record FIFO in lanes, the link's two buffers in
+        # one memory, the register file's rw copy
+        expected = [f"core.fifo.lane{j}.storage" for j in range(lane_count(8 * RECORD_BYTES))]
+        expected += ["acc.storage", "link.storage", "regs.storage"]
+    for name in expected:
         assert f"top.instrument.{name}" in memories, memories
+    assert len(memories) == len(expected), memories
     ffs = report["ffs_by_source"]
     for source in ("hdl/latch.py", "hdl/accumulator.py", "hdl/motion.py", "hdl/regfile.py",
                    "hdl/link.py", "hdl/sequencer.py"):
