@@ -152,7 +152,7 @@ def _gateware(r):
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for b in g["builds"]:
         def frac(u, t):
-            return "–" if u is None else (f"{u} / {t} ({100 * u / t:.0f} %)" if t else str(u))
+            return "–" if u is None else (f"{u} / {t} ({100 * u / t:.1f} %)" if t else str(u))
         margin = b.get("fmax_margin")
         source = b.get("git_commit")
         out.append(f"| {b['board']} | {b['variant']} | {b['device']} | {b['clock_mhz']:g} MHz | "
