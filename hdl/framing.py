@@ -8,7 +8,7 @@ from amaranth.lib.wiring import In, Out
 
 from contract.protocol import FLAG, ESC, ESC_XOR, MIN_CONTENT, MAX_CONTENT, CRC_ALGORITHM
 
-__all__ = ["CRC_PARAMETERS", "CONTENT_LAYOUT", "Deframer", "Framer", "BUFFER_DEPTH"]
+__all__ = ["CRC_PARAMETERS", "CONTENT_LAYOUT", "FRAME_EVENTS", "Deframer", "Framer", "BUFFER_DEPTH"]
 
 #: The frame CRC over bytes (CRC-16/CCITT-FALSE): a good frame's content, its CRC included,
 #: leaves the residue (0) in the register, ``match_detected``.
@@ -17,6 +17,9 @@ CRC_PARAMETERS = crc.Algorithm(**CRC_ALGORITHM)(data_width=8)
 #: A content byte on its way to the framer; ``last`` marks the frame's last content byte
 #: (the framer appends the CRC after it).
 CONTENT_LAYOUT = data.StructLayout({"data": 8, "last": 1})
+#: The deframer's counted events (:class:`Deframer` ``events``), one bit per counter.
+FRAME_EVENTS = data.StructLayout({"frames_ok": 1, "crc_errors": 1, "framing_errors": 1,
+                                  "busy_drops": 1})
 #: Bytes the receive buffer holds (a frame content longer than MAX_CONTENT is dropped anyway).
 BUFFER_DEPTH = 256
 assert MAX_CONTENT <= BUFFER_DEPTH
@@ -44,6 +47,10 @@ class Deframer(wiring.Component):
     frames_ok, crc_errors, framing_errors, busy_drops : Out(32)
         Wrapping counters of good frames, frames with a bad CRC, frames too short / too long /
         badly escaped, and good frames dropped because the executor was busy.
+    events : Out(FRAME_EVENTS)
+        One-cycle strobes, one per counter: high in the cycle the counter of the same name is
+        incremented (its new value shows in the next). For a counter kept elsewhere (the
+        register file's ``counters``, the iCE40's); the counters unused are then optimised away.
     """
     rx: In(stream.Signature(8))
     buf_addr: Out(8)
@@ -56,6 +63,7 @@ class Deframer(wiring.Component):
     crc_errors: Out(32)
     framing_errors: Out(32)
     busy_drops: Out(32)
+    events: Out(FRAME_EVENTS)
 
     def elaborate(self, platform):
         m = Module()
@@ -75,18 +83,23 @@ class Deframer(wiring.Component):
         end, end_idle, end_framing, end_crc = Signal(), Signal(), Signal(), Signal()
         end_len = Signal(9)
         m.d.sync += end.eq(0)
+        ev = self.events
         with m.If(end):
             with m.If(end_idle):
                 pass                                                # idle fill
             with m.Elif(end_framing):
-                m.d.sync += self.framing_errors.eq(self.framing_errors + 1)
+                m.d.comb += ev.framing_errors.eq(1)
             with m.Elif(end_crc):
-                m.d.sync += self.crc_errors.eq(self.crc_errors + 1)
+                m.d.comb += ev.crc_errors.eq(1)
             with m.Elif(self.hold):
-                m.d.sync += self.busy_drops.eq(self.busy_drops + 1)
+                m.d.comb += ev.busy_drops.eq(1)
             with m.Else():
-                m.d.sync += [self.frames_ok.eq(self.frames_ok + 1),
-                             self.frame_valid.eq(1), self.frame_len.eq(end_len)]
+                m.d.comb += ev.frames_ok.eq(1)
+                m.d.sync += [self.frame_valid.eq(1), self.frame_len.eq(end_len)]
+        for name in FRAME_EVENTS.members:
+            counter = getattr(self, name)
+            with m.If(getattr(ev, name)):
+                m.d.sync += counter.eq(counter + 1)
 
         with m.If(self.rx.valid):
             with m.If(self.rx.payload == FLAG):

@@ -14,19 +14,25 @@ and STREAM are executed again.
 """
 
 from amaranth import Module, Signal, Cat, Const, Mux
-from amaranth.lib import wiring, stream, memory
+from amaranth.lib import wiring, stream, memory, data
 from amaranth.lib.wiring import In, Out
 
 from contract.protocol import PROTOCOL_VERSION, FrameType, ErrorCode, MAX_BURST
 from contract.record import RECORD_BYTES
 from contract.registers import REGISTERS
-from .framing import CONTENT_LAYOUT, Deframer, Framer, BUFFER_DEPTH
+from .framing import CONTENT_LAYOUT, FRAME_EVENTS, Deframer, Framer, BUFFER_DEPTH
 from .record import RECORD_LAYOUT
 from .regfile import READ_LATENCY
 
 assert READ_LATENCY == 4, "the executor's READ_WAIT states assume a read latency of 4"
 
-__all__ = ["Link"]
+__all__ = ["Link", "LINK_EVENTS", "LINK_COUNTERS"]
+
+#: The link's counted events (:class:`Link` ``events``), one bit per counter: the deframer's,
+#: then the executor's.
+LINK_EVENTS = data.StructLayout({**FRAME_EVENTS.members, "error_responses": 1, "resends": 1})
+#: The register of each counter (contract.registers), by event name.
+LINK_COUNTERS = {name: f"LINK_{name.upper()}" for name in LINK_EVENTS.members}
 
 
 class Link(wiring.Component):
@@ -50,6 +56,11 @@ class Link(wiring.Component):
     fault_status : In(32)
     frames_ok, crc_errors, framing_errors, busy_drops, error_responses, resends : Out(32)
         Wrapping counters.
+    events : Out(LINK_EVENTS)
+        One-cycle strobes, one per counter: high in the cycle the counter of the same name is
+        incremented. For the counters kept in the register file's block RAM instead (the
+        iCE40's, hdl.regfile ``counters``); the counters above are then unused, and removed
+        by synthesis.
     rec_lanes : Out(24)
         Only with ``record_lanes`` (the iCE40's): the record's 16-bit lane the frame is at, one
         hot (0 between them). ``records.payload`` is then read as the record FIFO in lanes
@@ -87,6 +98,7 @@ class Link(wiring.Component):
             "fault_event": In(1), "fault_status": In(32),
             "frames_ok": Out(32), "crc_errors": Out(32), "framing_errors": Out(32),
             "busy_drops": Out(32), "error_responses": Out(32), "resends": Out(32),
+            "events": Out(LINK_EVENTS),
         })
 
     def elaborate(self, platform):
@@ -110,6 +122,8 @@ class Link(wiring.Component):
             self.frames_ok.eq(deframer.frames_ok), self.crc_errors.eq(deframer.crc_errors),
             self.framing_errors.eq(deframer.framing_errors), self.busy_drops.eq(deframer.busy_drops),
         ]
+        for name in FRAME_EVENTS.members:
+            m.d.comb += getattr(self.events, name).eq(getattr(deframer.events, name))
 
         if self.one_buffer:
             rx_w, rx_r, tx_w, tx_r = self._one_buffer(m)
@@ -232,6 +246,7 @@ class Link(wiring.Component):
                     with m.Else():
                         m.d.sync += [rd_idx.eq(6), bus_addr.eq(base), last_tag.eq(tag)]
                         with m.If(is_resend):
+                            m.d.comb += self.events.resends.eq(1)
                             m.d.sync += self.resends.eq(self.resends + 1)
                         m.next = "WRITE_FETCH"
                 with m.Elif(is_stream):
@@ -322,6 +337,7 @@ class Link(wiring.Component):
                         with m.Case(i):
                             emit(resp[8 * i:8 * i + 8])
                 with m.If(out_len == 4):
+                    m.d.comb += self.events.error_responses.eq(1)
                     m.d.sync += self.error_responses.eq(self.error_responses + 1)
                     m.next = "SEND"
 
