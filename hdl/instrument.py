@@ -17,9 +17,9 @@ from contract.protocol import PROTOCOL_VERSION
 from contract.registers import REGISTERS, Command, FaultBit
 from .accumulator import MovingAverageAccumulator
 from .core import AcquisitionCore
-from .link import Link
+from .link import Link, LINK_COUNTERS
 from .motion import PlatformMotion
-from .regfile import RegisterFile
+from .regfile import RegisterFile, count_spacing
 from .sequencer import BiasSequencer
 from .status import status_word, flag_word, field_of
 from .uart import UARTReceiver, UARTTransmitter
@@ -32,6 +32,11 @@ INPUT_PINS = ("estop", "plat_fault", "bias_fault")
 OUTPUT_PINS = ("plat_step", "plat_dir", "plat_en", "bias_dir", "bias_en")
 #: The accumulator's sums, read from its memory (contract.accumulator.SUM_NAMES order).
 ACC_REGISTERS = tuple(f"ACC_{name.upper()}" for name in SUM_NAMES)
+#: With ``regs_rw_ram``: the counters kept in the register file's block RAM (hdl.regfile
+#: ``counters``): the UART's (two 16-bit fields), the link's.
+RAM_COUNTERS = ("LINK_UART_ERRORS", *LINK_COUNTERS.values())
+#: Their strobes, one per field.
+COUNTER_STROBES = sum(max(1, len(REGISTERS[name].fields)) for name in RAM_COUNTERS)
 
 
 @dataclass(frozen=True)
@@ -56,12 +61,20 @@ class InstrumentParams:
     link_one_buffer: bool = False
     #: The rw registers read back from a copy in a memory (hdl.regfile ``rw_ram``: logic cells
     #: fewer, one block RAM more, the one ``link_one_buffer`` frees on the iCE40), the link's
-    #: bus held for it (hdl.link ``held_bus``).
+    #: bus held for it (hdl.link ``held_bus``), and the link's counters kept in that memory
+    #: (:data:`RAM_COUNTERS`).
     regs_rw_ram: bool = False
     #: BOARD_FLAGS value.
     board_flags: int = 0
     #: BUILD_HASH value (64 bits; see hdl.build).
     build_hash: int = 0
+
+    def __post_init__(self):
+        if self.regs_rw_ram and 9 * self.uart_divisor < count_spacing(COUNTER_STROBES):
+            # no count lost: each strobe comes once per received byte at most (nine bit times)
+            raise ValueError(f"UART divisor {self.uart_divisor}: too fast for the counters in "
+                             f"the register file's memory ({count_spacing(COUNTER_STROBES)} "
+                             "cycles between two strobes of one)")
 
     @property
     def uart_divisor(self):
@@ -116,7 +129,8 @@ class Instrument(wiring.Component):
             "BOARD_FLAGS": p.board_flags,
         }
         m.submodules.regs = regs = RegisterFile(external=ACC_REGISTERS, rw_ram=p.regs_rw_ram,
-                                                constants=constants if p.regs_rw_ram else None)
+                                                constants=constants if p.regs_rw_ram else None,
+                                                counters=RAM_COUNTERS if p.regs_rw_ram else ())
         m.submodules.link = link = Link(record_lanes=p.core.record_lanes,
                                         one_buffer=p.link_one_buffer,
                                         held_bus=p.regs_rw_ram)
@@ -252,11 +266,17 @@ class Instrument(wiring.Component):
             "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops,
             "LINK_RESENDS": link.resends,
         }
+        if p.regs_rw_ram:                # counted in the register file's memory instead
+            for name in RAM_COUNTERS:
+                del status[name]
+            m.d.comb += regs.link_uart_errors_inc.eq(Cat(urx.frame_error, urx.overrun))
+            for event, name in LINK_COUNTERS.items():
+                m.d.comb += getattr(regs, f"{name.lower()}_inc").eq(getattr(link.events, event))
         for reg in REGISTERS:
             if reg.name in status:
                 m.d.comb += getattr(regs, reg.name.lower()).eq(status[reg.name])
             elif (reg.access.value == "ro" and reg.name not in ACC_REGISTERS
-                  and reg.name not in constants):
+                  and reg.name not in constants and reg.name not in RAM_COUNTERS):
                 raise AssertionError(f"status register {reg.name} is not connected")
 
         m.d.comb += self.leds.eq(Cat(inputs["estop"], motion.fault, seq.fault, core.index_seen,

@@ -13,10 +13,31 @@ from amaranth.lib.wiring import In, Out
 
 from contract.registers import REGISTERS, Access
 
-__all__ = ["RegisterFile", "port_name", "READ_LATENCY"]
+__all__ = ["RegisterFile", "port_name", "READ_LATENCY", "COUNT_CYCLES_MAX", "count_spacing",
+           "count_latency"]
 
 #: Cycles from ``r_en`` to ``r_data``.
 READ_LATENCY = 4
+#: With ``counters``: the most cycles one increment takes (two reads, two writes: four cycles,
+#: and up to two more for each bus operation in its way, of which there are at most two when
+#: operations are seven cycles apart or more, as the link's are).
+COUNT_CYCLES_MAX = 8
+
+
+def count_spacing(strobes):
+    """With ``counters`` of ``strobes`` strobes in all: the fewest cycles between two strobes of
+    one for which none is lost, and the longest a read may wait to see an increment. The
+    strobes are served in turn: a strobe waits for the increment in progress and for one of
+    each other strobe (or a cycle to pass it by) before its own increment starts."""
+    return COUNT_CYCLES_MAX * (strobes + 1)
+
+
+def count_latency(strobes):
+    """With ``counters`` of ``strobes`` strobes in all, the bus idle and nothing else counted:
+    a read whose ``r_en`` comes this many cycles after a strobe or later sees its increment
+    (the turn may have to pass the other strobes by, a cycle each, then the two reads and the
+    low half's write)."""
+    return strobes + 2
 
 
 def port_name(reg):
@@ -61,18 +82,48 @@ class RegisterFile(wiring.Component):
     (a wide one's first word still takes the shadow's ownership). The same words, cycle for
     cycle, provided reads are two cycles apart and writes too (the link's are nine and
     seven).
+
+    Counters in the rw copy (only with ``rw_ram``; the iCE40's link counters)
+    -------------------------------------------------------------------------
+    The one-word ``ro`` registers named in ``counters`` have no value port but
+    ``<name>_inc : In(n)``: one strobe per 16-bit field of the register (``n`` fields, each at
+    bit 0 or 16), or one for the whole register (``n`` = 1, carrying from its low half into its
+    high half). A cycle with a strobe high counts one, wrapping. A counter is kept in the rw
+    copy (an entry per half) and incremented there by a read-modify-write (see
+    :meth:`_count`) in the cycles the bus leaves the memory free: a read sees an increment
+    within :func:`count_spacing` cycles (:func:`count_latency` while the bus is idle and
+    nothing else is counted), whole (never one half old and one new). Until its first increment
+    after reset a counter reads its reset value, 0 or ``counters_init[name]`` (from the memory's
+    reset half). Besides the rw copy's rules above, bus operations are to be seven cycles apart
+    or more and a read not within two cycles of a write (the link's: a command reads or
+    writes), and two strobes of one bit :func:`count_spacing` cycles apart or more.
     """
 
-    def __init__(self, *, regs=REGISTERS, external=(), rw_ram=False, constants=None):
+    def __init__(self, *, regs=REGISTERS, external=(), rw_ram=False, constants=None,
+                 counters=(), counters_init=None):
         self.regs = regs
         self.external = tuple(external)
         self.rw_ram = rw_ram
         self.constants = dict(constants or {})
+        self.counters = tuple(counters)
+        self.counters_init = dict(counters_init or {})
         if self.constants and not rw_ram:
             raise ValueError("constants are kept in the rw copy (rw_ram)")
+        if self.counters and not rw_ram:
+            raise ValueError("counters are kept in the rw copy (rw_ram)")
         for name in self.constants:
             if regs[name].access is not Access.RO or name in self.external:
                 raise ValueError(f"constant register {name} is not ro or is external")
+        for name in self.counters:
+            reg = regs[name]
+            if (reg.access is not Access.RO or reg.words != 1 or name in self.external
+                    or name in self.constants):
+                raise ValueError(f"counter register {name} is not a one-word ro register")
+            if any(f.width != 16 or f.offset not in (0, 16) for f in reg.fields):
+                raise ValueError(f"counter register {name}: fields are 16-bit halves")
+        for name, value in self.counters_init.items():
+            if name not in self.counters or not 0 <= value < 1 << regs[name].width:
+                raise ValueError(f"counters_init: {name} = {value!r}")
         for name in self.external:
             if regs[name].access is not Access.RO:
                 raise ValueError(f"external register {name} is not ro")
@@ -88,7 +139,9 @@ class RegisterFile(wiring.Component):
         for reg in regs:
             if reg.name in self.external or reg.name in self.constants:
                 continue
-            if reg.access is Access.RO:
+            if reg.name in self.counters:
+                members[f"{port_name(reg)}_inc"] = In(max(1, len(reg.fields)))
+            elif reg.access is Access.RO:
                 members[port_name(reg)] = In(reg.width)
             elif reg.access is Access.RW:
                 members[port_name(reg)] = Out(reg.width, init=reg.reset)
@@ -117,7 +170,8 @@ class RegisterFile(wiring.Component):
         for reg in self.regs:
             if reg.access is Access.CMD or reg in ext:
                 continue
-            if self.rw_ram and (reg.access is Access.RW or reg.name in self.constants):
+            if self.rw_ram and (reg.access is Access.RW or reg.name in self.constants
+                                or reg.name in self.counters):
                 continue
             port = getattr(self, port_name(reg))
             padded = Cat(port, Signal(reg.words * 32 - reg.width))
@@ -208,32 +262,35 @@ class RegisterFile(wiring.Component):
         return m
 
     def _rw_copy(self, m, r_en, raddr):
-        """``rw_ram``: the copy of the ``rw`` words (see the class doc). ``r_en``, ``raddr``:
-        the read request, registered. Returns the memory's read data: the low half of the word
-        read in the cycle after ``r_en`` (with the groups, into ``r_int``), its high half in the
-        next (into ``r_data``); 0 for a word not rw."""
+        """``rw_ram``: the copy of the ``rw`` words and the counters (see the class doc).
+        ``r_en``, ``raddr``: the read request, registered. Returns the memory's read data: the
+        low half of the word read in the cycle after ``r_en`` (with the groups, into
+        ``r_int``), its high half in the next (into ``r_data``); 0 for a word not kept here."""
         rw_words = [(reg, k) for reg in self.regs if reg.access is Access.RW
                     for k in range(reg.words)]
+        count_words = [(self.regs[name], 0) for name in self.counters]
         const_words = [(reg, k) for reg in self.regs if reg.name in self.constants
                        for k in range(reg.words)]
-        none = 31                                # the index of no rw word: a copy of 0s
-        assert len(rw_words) + len(const_words) < none
-        # memory word: half | index << 1 | from_reset << 6; the constants after the rw words,
-        # in the reset half only
-        init = [0] * 128
-        for i, (reg, k) in enumerate(rw_words + const_words):
-            full = self.constants.get(reg.name, reg.reset)
+        # an entry: half | index << 1 | from_reset << 7. The written words (rw, then the
+        # counters) have an entry per half in both halves of the memory, the reset half holding
+        # their reset values; the constants are in the reset half only, after them.
+        none = 63                                # the index of no word: a copy of 0s
+        written_words = rw_words + count_words
+        assert len(written_words) + len(const_words) < none
+        init = [0] * 256
+        for i, (reg, k) in enumerate(written_words + const_words):
+            full = self.constants.get(reg.name, self.counters_init.get(reg.name, reg.reset))
             value = (full >> 32 * k) & ((1 << min(32, reg.width - 32 * k)) - 1)
-            init[1 << 6 | i << 1], init[1 << 6 | i << 1 | 1] = value & 0xFFFF, value >> 16
-        # named ``storage`` (hdl.toolchain ``YOSYS_AFTER_READ``): with reads and writes two
-        # cycles apart no read is of the entry written in its cycle
-        m.submodules.storage = mem = memory.Memory(shape=16, depth=128, init=init)
+            init[1 << 7 | i << 1], init[1 << 7 | i << 1 | 1] = value & 0xFFFF, value >> 16
+        # named ``storage`` (hdl.toolchain ``YOSYS_AFTER_READ``): no entry is read in the cycle
+        # it is written (reads and writes two cycles apart, and the counters' steps below)
+        m.submodules.storage = mem = memory.Memory(shape=16, depth=256, init=init)
         wr, rd = mem.write_port(), mem.read_port()
-        written = Signal(len(rw_words))          # the word has been written since reset
+        written = Signal(len(written_words))     # the word has been written since reset
 
-        # write: the low half now, the high half in the next cycle (any address: a word not
-        # rw goes to index ``none`` of the written half, which is never read)
-        w_idx, w_mask = Signal(5), Signal(32)
+        # host write: the low half now, the high half in the next cycle (any address: a word
+        # not rw goes to index ``none`` of the written half, which is never read)
+        w_idx, w_mask = Signal(6), Signal(32)
         m.d.comb += [w_idx.eq(none), w_mask.eq(0)]
         with m.Switch(self.addr):
             for i, (reg, k) in enumerate(rw_words):
@@ -247,25 +304,106 @@ class RegisterFile(wiring.Component):
                     with m.Case(reg.address + k):
                         m.d.sync += written[i].eq(1)
         masked = self.w_data & w_mask
-        m.d.comb += [
-            wr.en.eq(self.w_en | hi_pend),
-            wr.addr.eq(Cat(hi_pend, w_idx, 0)),
-            wr.data.eq(Mux(hi_pend, masked[16:], masked[:16])),
-        ]
+        host_w = self.w_en | hi_pend
 
-        # read: the low half's address from the request, the high half's from its registers
-        r_idx, r_reset = Signal(5), Signal()
+        # host read: the low half's address from the request, the high half's from its registers
+        r_idx, r_reset = Signal(6), Signal()
         m.d.comb += [r_idx.eq(none), r_reset.eq(1)]
         with m.Switch(raddr):
-            for i, (reg, k) in enumerate(rw_words):
+            for i, (reg, k) in enumerate(written_words):
                 with m.Case(reg.address + k):
                     m.d.comb += [r_idx.eq(i), r_reset.eq(~written[i])]
-            for i, (reg, k) in enumerate(const_words, start=len(rw_words)):
+            for i, (reg, k) in enumerate(const_words, start=len(written_words)):
                 with m.Case(reg.address + k):
                     m.d.comb += r_idx.eq(i)
-        idx_r, reset_r = Signal(5), Signal()
+        idx_r, reset_r, r_en_d = Signal(6), Signal(), Signal()
+        m.d.sync += r_en_d.eq(r_en)
         with m.If(r_en):
             m.d.sync += [idx_r.eq(r_idx), reset_r.eq(r_reset)]
-        m.d.comb += rd.addr.eq(Mux(r_en, Cat(0, r_idx, r_reset), Cat(1, idx_r, reset_r)))
-        # (the groups and the shadow give 0 when an rw word is read)
+
+        # the counters' increments take the ports the host leaves free
+        c_rd, c_raddr, c_wr, c_waddr, c_wdata = (Signal(), Signal(8), Signal(), Signal(8),
+                                                 Signal(16))
+        if self.counters:
+            self._count(m, first=len(rw_words), written=written, rd=rd,
+                        rd_free=~r_en & ~r_en_d, wr_free=~host_w, read_near=r_en | r_en_d,
+                        out=(c_rd, c_raddr, c_wr, c_waddr, c_wdata))
+
+        m.d.comb += [
+            wr.en.eq(host_w | c_wr),
+            wr.addr.eq(Mux(host_w, Cat(hi_pend, w_idx, 0), c_waddr)),
+            wr.data.eq(Mux(host_w, Mux(hi_pend, masked[16:], masked[:16]), c_wdata)),
+            rd.addr.eq(Mux(r_en, Cat(0, r_idx, r_reset),
+                           Mux(c_rd, c_raddr, Cat(1, idx_r, reset_r)))),
+        ]
+        # (the groups and the shadow give 0 when a word kept here is read)
         return rd.data
+
+    def _count(self, m, *, first, written, rd, rd_free, wr_free, read_near, out):
+        """The counters' increments, one at a time, in four steps: read the low half and the
+        high half (each in a cycle ``rd_free``, the host not reading), write them back
+        incremented, the low half in a cycle ``wr_free`` and with no host read in its two
+        cycles (``read_near``), the high half in the next cycle ``wr_free``. A host read (low
+        half in cycle ``t + 1``, high half in ``t + 2`` of its ``r_en`` ``t``) is then never
+        of an entry written in its cycle, and sees both halves old or both new: the high half
+        follows the low half in the next cycle unless a host write is in the way, and no read
+        is near a write. A word not incremented since reset is read from the reset half.
+        ``first``: the index of the first counter's word; ``out``: the steps' read strobe and
+        address, write strobe, address and data."""
+        c_rd, c_raddr, c_wr, c_waddr, c_wdata = out
+        # a job per strobe: (word, increments the low half, the high half, carries, strobe);
+        # each strobe sets its job pending, and the jobs are looked at in turn
+        jobs = []
+        for j, name in enumerate(self.counters):
+            reg = self.regs[name]
+            strobes = getattr(self, f"{port_name(reg)}_inc")
+            if reg.fields:
+                for b, f in enumerate(reg.fields):
+                    jobs.append((j, f.offset == 0, f.offset == 16, False, strobes[b]))
+            else:
+                jobs.append((j, True, False, reg.width > 16, strobes[0]))
+        pending = Signal(len(jobs))
+        job = Signal(range(len(jobs)))           # the job done or looked at: all in turn
+        word, inc_lo, inc_hi, carries = Signal(6), Signal(), Signal(), Signal()
+        with m.Switch(job):
+            for i, (j, lo, hi, carry, _) in enumerate(jobs):
+                with m.Case(i):
+                    m.d.comb += [word.eq(first + j), inc_lo.eq(lo), inc_hi.eq(hi),
+                                 carries.eq(carry)]
+        next_job = Mux(job == len(jobs) - 1, 0, job + 1)
+        from_reset = Signal()                    # the job's word reads its reset value
+        start = Signal()
+        m.d.sync += pending.eq((pending & ~Mux(start, Const(1, len(jobs)) << job, 0))
+                               | Cat(strobe for *_, strobe in jobs))
+
+        lo, hi, carry = Signal(16), Signal(16), Signal()
+        lo_back, hi_back = Signal(), Signal()    # the half read in the last cycle is on rd.data
+        m.d.sync += [lo_back.eq(0), hi_back.eq(0)]
+        with m.If(lo_back):
+            m.d.sync += Cat(lo, carry).eq(rd.data + inc_lo)
+        with m.If(hi_back):
+            m.d.sync += hi.eq(rd.data + (inc_hi | (carry & carries)))
+        with m.FSM(name="count"):
+            with m.State("READ_LO"):
+                with m.If(~pending.bit_select(job, 1)):
+                    m.d.sync += job.eq(next_job)
+                with m.Elif(rd_free):
+                    m.d.comb += [start.eq(1), c_rd.eq(1),
+                                 c_raddr.eq(Cat(0, word, ~written.bit_select(word, 1)))]
+                    m.d.sync += [lo_back.eq(1), from_reset.eq(~written.bit_select(word, 1))]
+                    m.next = "READ_HI"
+            with m.State("READ_HI"):
+                with m.If(rd_free):
+                    m.d.comb += [c_rd.eq(1), c_raddr.eq(Cat(1, word, from_reset))]
+                    m.d.sync += hi_back.eq(1)
+                    m.next = "WRITE_LO"
+            with m.State("WRITE_LO"):
+                with m.If(wr_free & ~read_near):
+                    m.d.comb += [c_wr.eq(1), c_waddr.eq(Cat(0, word, 0)), c_wdata.eq(lo)]
+                    m.d.sync += written.bit_select(word, 1).eq(1)
+                    m.next = "WRITE_HI"
+            with m.State("WRITE_HI"):
+                with m.If(wr_free):
+                    m.d.comb += [c_wr.eq(1), c_waddr.eq(Cat(1, word, 0)), c_wdata.eq(hi)]
+                    m.d.sync += job.eq(next_job)
+                    m.next = "READ_LO"

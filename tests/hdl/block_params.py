@@ -27,3 +27,14 @@ TB_INIT = (1 << TB_WIDTH) - 400_000
 #: Length of the long time-base run (cycles), crossed in ``await Timer`` jumps.
 TB_LONG_CYCLES = 1_000_000
 TB_SEED = 20260303
+
+#: The register file's counters bench (hdl.regfile ``counters``, the instrument's set): each
+#: counter starts this far below its wrap (its 16-bit fields likewise), so that the random run
+#: carries from the low half into the high half many times.
+COUNT_BELOW_WRAP = 40
+#: Random seed and length (cycles) of the randomised counters test, and the chance per cycle of
+#: a strobe (once its spacing allows one) and of a bus operation (once seven cycles apart).
+COUNT_SEED = 20261221
+COUNT_CYCLES = 24_000
+COUNT_STROBE_P = 0.3
+COUNT_BUS_P = 0.5

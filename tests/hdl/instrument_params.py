@@ -15,9 +15,12 @@ PARAMS = InstrumentParams(
     build_hash=0x0123_4567_89AB_CDEF,
 )
 
-#: The same board in the form the iCE40 build uses (hdl.top: no pipeline stages for fast clocks).
+#: The same board in the form the iCE40 build uses (hdl.top: no pipeline stages for fast
+#: clocks), its UART at 8 clock cycles per bit, the fastest its counters in block RAM allow
+#: (hdl.instrument RAM_COUNTERS).
 SMALL_PARAMS = replace(
-    PARAMS, core=replace(PARAMS.core, record_stage=False, mark_lookahead=False,
+    PARAMS, baud=12_500_000,
+    core=replace(PARAMS.core, record_stage=False, mark_lookahead=False,
                          decoder_one_adder=True, record_lanes=True),
     acc_registered_operand=False, motion_registered_ramp=False, motion_config_stages=0,
     link_one_buffer=True, regs_rw_ram=True)

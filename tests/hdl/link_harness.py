@@ -5,7 +5,7 @@ from amaranth import Module
 from amaranth.lib import wiring, stream
 from amaranth.lib.wiring import In, Out
 
-from hdl.link import Link
+from hdl.link import Link, LINK_COUNTERS
 from hdl.record import RECORD_LAYOUT
 from hdl.regfile import RegisterFile, port_name
 from contract.registers import REGISTERS, Access
@@ -35,8 +35,8 @@ class LinkHarness(wiring.Component):
 
     def __init__(self, *, small=False):
         #: ``small``: the iCE40's forms, the link's buffers in one memory, its held bus and
-        #: the register file's rw copy (hdl.link ``one_buffer``, ``held_bus``, hdl.regfile
-        #: ``rw_ram``)
+        #: the register file's rw copy with the link's counters in it (hdl.link
+        #: ``one_buffer``, ``held_bus``, hdl.regfile ``rw_ram``, ``counters``)
         self.small = small
         super().__init__()
 
@@ -45,7 +45,12 @@ class LinkHarness(wiring.Component):
         m.submodules.link = link = Link(one_buffer=self.small, held_bus=self.small)
         # the small form keeps the identification words as constants in the rw copy
         constants = {name: ro_value(REGISTERS[name]) for name in CONSTANTS} if self.small else {}
-        m.submodules.regs = regs = RegisterFile(rw_ram=self.small, constants=constants)
+        counted = tuple(LINK_COUNTERS.values()) if self.small else ()
+        m.submodules.regs = regs = RegisterFile(rw_ram=self.small, constants=constants,
+                                                counters=counted)
+        for event, name in LINK_COUNTERS.items():
+            if name in counted:
+                m.d.comb += getattr(regs, f"{name.lower()}_inc").eq(getattr(link.events, event))
         wiring.connect(m, wiring.flipped(self.rx), link.rx)
         wiring.connect(m, link.tx, wiring.flipped(self.tx))
         wiring.connect(m, wiring.flipped(self.records), link.records)
@@ -61,7 +66,7 @@ class LinkHarness(wiring.Component):
                     "LINK_ERROR_RESPONSES": link.error_responses, "LINK_BUSY_DROPS": link.busy_drops,
                     "LINK_RESENDS": link.resends}
         for reg in REGISTERS:
-            if reg.access is Access.RO and reg.name not in constants:
+            if reg.access is Access.RO and reg.name not in constants and reg.name not in counted:
                 value = counters.get(reg.name, ro_value(reg))
                 m.d.comb += getattr(regs, port_name(reg)).eq(value)
         return m

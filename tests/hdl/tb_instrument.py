@@ -15,11 +15,13 @@ from contract.registers import REGISTERS, MAGIC, GATEWARE_VERSION, Command, Faul
 from contract.states import SeqState, MotionState, MOT_CAUSE_ESTOP
 import sim.accumulator_model as acc_model
 from contract.quadrature import channel_levels
-from tb_common import ClockedTB, PERIOD_NS, uart_send, uart_receive
-from instrument_params import (PARAMS, BIAS_CPR, BIAS_GAP, RLG_GAP, RLG_PER_REV, OVERRUN,
+from tb_common import ClockedTB, PERIOD_NS, uart_send, uart_receive, bench_config
+from instrument_params import (FORMS, BIAS_CPR, BIAS_GAP, RLG_GAP, RLG_PER_REV, OVERRUN,
                                BAD_FRAMES)
 import tb_link
 
+#: The board's parameters, of the form the bench built (instrument_params.FORMS).
+PARAMS = FORMS[bench_config()["form"]]
 BIT_NS = PARAMS.uart_divisor * PERIOD_NS
 
 

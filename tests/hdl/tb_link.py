@@ -13,10 +13,16 @@ from contract.record import record_from_int, record_to_int, encode_record, RECOR
 from contract.registers import REGISTERS, Access
 from sim.link_model import LinkModel
 from sim.regfile_model import RegisterFileModel
-from tb_common import ClockedTB, StreamMonitor
+from hdl.link import LINK_COUNTERS
+from hdl.regfile import count_spacing
+from tb_common import ClockedTB, StreamMonitor, bench_config
 from link_harness import ro_value
 
 RW = [r for r in REGISTERS if r.access is Access.RW]
+#: Fewest cycles from one flag byte sent to the next: with the link's counters in the register
+#: file's memory (the small form), the counters' spacing (hdl.regfile.count_spacing; a frame
+#: ends at a flag, and the UART of a board paces its bytes), else none.
+FLAG_SPACING = count_spacing(len(LINK_COUNTERS)) if bench_config().get("small") else 0
 
 
 class LinkTB(ClockedTB):
@@ -32,6 +38,7 @@ class LinkTB(ClockedTB):
         dut.fault_event.value = 0
         dut.fault_status.value = 0
         self.tx = StreamMonitor(self, "tx", lambda v: v)
+        self.last_flag = -FLAG_SPACING
         self.counters = {"LINK_FRAMES_OK": 0, "LINK_CRC_ERRORS": 0, "LINK_FRAMING_ERRORS": 0,
                          "LINK_ERROR_RESPONSES": 0, "LINK_BUSY_DROPS": 0, "LINK_RESENDS": 0}
         self.regfile = RegisterFileModel(self._status)
@@ -67,10 +74,16 @@ class LinkTB(ClockedTB):
         return seen
 
     async def send(self, data, gap=0):
-        """Bytes into the receive stream, one per cycle plus ``gap`` idle cycles."""
+        """Bytes into the receive stream, one per two cycles plus ``gap`` idle cycles, a flag
+        byte :data:`FLAG_SPACING` cycles after the last or later."""
         dut = self.dut
         for byte in data:
             await FallingEdge(dut.clk)
+            if byte == FLAG and FLAG_SPACING:
+                now = self.tick_now()
+                for _ in range(self.last_flag + FLAG_SPACING - now):
+                    await FallingEdge(dut.clk)
+                self.last_flag = self.tick_now()
             dut.rx__payload.value = byte
             dut.rx__valid.value = 1
             await FallingEdge(dut.clk)

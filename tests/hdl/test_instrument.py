@@ -13,7 +13,8 @@ pytestmark = pytest.mark.cocotb
 def board_bench(request):
     """The board in the ECP5's form ("fast") and in the iCE40's ("small")."""
     name = "instrument" if request.param == "fast" else f"instrument_{request.param}"
-    return Bench(name, Instrument(params=FORMS[request.param]))
+    return Bench(name, Instrument(params=FORMS[request.param]),
+                 config={"form": request.param})
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_instrument"))

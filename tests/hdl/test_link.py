@@ -12,7 +12,8 @@ pytestmark = pytest.mark.cocotb
 def link_bench(request):
     """The link and register file as the ECP5 builds them ("fast") and as the iCE40 does."""
     small = request.param == "small"
-    return Bench("link_harness_small" if small else "link_harness", LinkHarness(small=small))
+    return Bench("link_harness_small" if small else "link_harness", LinkHarness(small=small),
+                 config={"small": small})
 
 
 @pytest.mark.parametrize("case", cocotb_tests("tb_link"))
