@@ -339,3 +339,25 @@ async def bad_frames_through_the_pins(dut):
     framing = await tb.read("LINK_FRAMING_ERRORS")
     assert crc + framing >= 0.8 * BAD_FRAMES * 6 / 7, (crc, framing)
     assert await tb.read("LINK_UART_ERRORS") == 0
+
+
+@cocotb.test()
+async def uart_frame_errors_are_counted(dut):
+    """Bytes with a low stop bit on the UART line are dropped and counted, each once, in
+    LINK_UART_ERRORS.frame_errors (in the small form in the register file's block RAM); no
+    overrun; the next command is answered."""
+    tb = BoardTB(dut)
+    await tb.start()
+    reg = REGISTERS["LINK_UART_ERRORS"]
+    assert reg.unpack(await tb.read("LINK_UART_ERRORS")) == {"frame_errors": 0, "overruns": 0}
+    bad = 7
+    for i in range(bad):
+        byte = 0x55 ^ i
+        for bit in [0] + [(byte >> k) & 1 for k in range(8)] + [0]:     # the stop bit low
+            dut.uart_rx.value = bit
+            await Timer(BIT_NS, unit="ns")
+        dut.uart_rx.value = 1
+        await Timer(2 * BIT_NS, unit="ns")
+    assert reg.unpack(await tb.read("LINK_UART_ERRORS")) == {"frame_errors": bad, "overruns": 0}
+    await tb.write("PLAT_TARGET", 0x1234_5678)
+    assert await tb.read("PLAT_TARGET") == 0x1234_5678
