@@ -203,8 +203,9 @@ class AcquisitionTop(Elaboratable):
         needed at 100 MHz only (ECP5), not at 48 (iCE40, short of logic cells); there the
         decoders count with one adder, the record FIFO is kept in lanes that pick the link's
         bytes, the motion takes its configuration without register stages, and the rw
-        registers read back from a block RAM, the one the link's two buffers in one free (fewer
-        cells, the same behaviour; the ECP5's netlist stays as it was)."""
+        registers read back from a block RAM, the one the link's two buffers in one free, which
+        also keeps the link's and the UART's counters (fewer cells, the same behaviour; the
+        counters need a UART divisor of 8 or more; the ECP5's netlist stays as it was)."""
         from .instrument import InstrumentParams
         fast = clock.family == "ecp5"
         p = self.params
