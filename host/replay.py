@@ -49,7 +49,7 @@ def replay(*, file, recover=False, estimator=None, moving_points=None, latitude=
                          "points", hint="give --estimator moving with -M")
     if arw is None:
         arw = live_options.get("arw")
-    inst = Instrument.from_preset(preset, arw=arw)
+    inst = replay_instrument(header, preset, settings=settings, arw=arw)
     preset_turns = inst.turns
     turns = [ev.get("turns") for ev in events if ev.get("type") == "bias_turns"]
     if turns and turns[-1]:
@@ -157,6 +157,21 @@ def _replay_live(session, fine, coarse, *, estimator, m, az0, p1, target):
         if i == 0:
             live.first_done(e, smp)
     return live
+
+
+def replay_instrument(header, preset, *, settings=None, arw=None):
+    """The instrument a data file's records were taken with: a self-test board's emulated one
+    (host.selftest; its truth in the header says so), else the header's ``preset`` (with
+    ``settings``, which a self-test board's file does not take)."""
+    truth = (header.get("metadata") or {}).get("truth") or {}
+    if truth.get("selftest"):
+        from . import selftest
+        if settings:
+            raise UsageError("this data file is a self-test board's: its instrument is the one "
+                             "emulated on the board (contract/selftest.py), not a preset",
+                             hint="leave out --set")
+        return selftest.instrument(arw=arw)
+    return Instrument.from_preset(preset, arw=arw)
 
 
 def _clock_of(header, preset):

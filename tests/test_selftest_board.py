@@ -151,3 +151,21 @@ def test_selftest_clock_is_a_pll_setting():
     assert clock.f_in_hz * p["CLKFB_DIV"] / p["CLKI_DIV"] == clock.f_out_hz
     assert 400e6 <= clock.f_out_hz * p["CLKOP_DIV"] <= 800e6
     assert clock.f_out_hz % BAUD == 0
+
+
+def test_replay_of_a_selftest_file_takes_the_emulated_instrument():
+    """A data file whose truth says it is a self-test board's is replayed with the emulated
+    instrument (not the header's preset), and takes no --set; any other with its preset."""
+    from host.errors import UsageError
+    from host.replay import replay_instrument
+    from host.session import Instrument
+    from sim.preset import load_preset
+    preset = load_preset("paper", {})
+    header = {"metadata": {"truth": HS.truth()}}
+    assert replay_instrument(header, preset) == HS.instrument()
+    assert replay_instrument(header, preset, arw=1e-6) == HS.instrument(arw=1e-6)
+    with pytest.raises(UsageError, match="self-test"):
+        replay_instrument(header, preset, settings={"gyro.q": 1e-6})
+    plain = replay_instrument({"metadata": {"truth": {"true_azimuth": 1.0}}}, preset)
+    assert plain == Instrument.from_preset(preset) != HS.instrument()
+    assert replay_instrument({}, preset) == plain
