@@ -19,7 +19,7 @@ from .accumulator import MovingAverageAccumulator
 from .core import AcquisitionCore
 from .link import Link, LINK_COUNTERS
 from .motion import PlatformMotion
-from .regfile import RegisterFile, count_spacing
+from .regfile import RegisterFile, count_spacing, counter_strobes
 from .sequencer import BiasSequencer
 from .status import status_word, flag_word, field_of
 from .uart import UARTReceiver, UARTTransmitter
@@ -35,8 +35,8 @@ ACC_REGISTERS = tuple(f"ACC_{name.upper()}" for name in SUM_NAMES)
 #: With ``regs_rw_ram``: the counters kept in the register file's block RAM (hdl.regfile
 #: ``counters``): the UART's (two 16-bit fields), the link's.
 RAM_COUNTERS = ("LINK_UART_ERRORS", *LINK_COUNTERS.values())
-#: Their strobes, one per field.
-COUNTER_STROBES = sum(max(1, len(REGISTERS[name].fields)) for name in RAM_COUNTERS)
+#: Their strobes, one per field (hdl.regfile.counter_strobes).
+COUNTER_STROBES = counter_strobes(REGISTERS, RAM_COUNTERS)
 
 
 @dataclass(frozen=True)
@@ -70,10 +70,10 @@ class InstrumentParams:
     build_hash: int = 0
 
     def __post_init__(self):
-        if self.regs_rw_ram and 9 * self.uart_divisor < count_spacing(COUNTER_STROBES):
+        if self.regs_rw_ram and 9 * self.uart_divisor < count_spacing(len(COUNTER_STROBES)):
             # no count lost: each strobe comes once per received byte at most (nine bit times)
             raise ValueError(f"UART divisor {self.uart_divisor}: too fast for the counters in "
-                             f"the register file's memory ({count_spacing(COUNTER_STROBES)} "
+                             f"the register file's memory ({count_spacing(len(COUNTER_STROBES))} "
                              "cycles between two strobes of one)")
 
     @property

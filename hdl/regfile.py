@@ -14,7 +14,7 @@ from amaranth.lib.wiring import In, Out
 from contract.registers import REGISTERS, Access
 
 __all__ = ["RegisterFile", "port_name", "READ_LATENCY", "COUNT_CYCLES_MAX", "count_spacing",
-           "count_latency"]
+           "count_latency", "counter_strobes"]
 
 #: Cycles from ``r_en`` to ``r_data``.
 READ_LATENCY = 4
@@ -38,6 +38,14 @@ def count_latency(strobes):
     (the turn may have to pass the other strobes by, a cycle each, then the two reads and the
     low half's write)."""
     return strobes + 2
+
+
+def counter_strobes(regs, counters):
+    """The strobes of the counter registers ``counters`` (names in ``regs``), in the order of
+    their ``<name>_inc`` bits and of their turns: ``(register name, field name)``, the field
+    None for a register counted whole."""
+    return tuple((name, field.name if field else None) for name in counters
+                 for field in (regs[name].fields or (None,)))
 
 
 def port_name(reg):
@@ -140,7 +148,8 @@ class RegisterFile(wiring.Component):
             if reg.name in self.external or reg.name in self.constants:
                 continue
             if reg.name in self.counters:
-                members[f"{port_name(reg)}_inc"] = In(max(1, len(reg.fields)))
+                members[f"{port_name(reg)}_inc"] = In(
+                    sum(name == reg.name for name, _ in counter_strobes(regs, self.counters)))
             elif reg.access is Access.RO:
                 members[port_name(reg)] = In(reg.width)
             elif reg.access is Access.RW:
@@ -353,15 +362,17 @@ class RegisterFile(wiring.Component):
         c_rd, c_raddr, c_wr, c_waddr, c_wdata = out
         # a job per strobe: (word, increments the low half, the high half, carries, strobe);
         # each strobe sets its job pending, and the jobs are looked at in turn
-        jobs = []
-        for j, name in enumerate(self.counters):
+        jobs, bit = [], {}
+        for name, field in counter_strobes(self.regs, self.counters):
             reg = self.regs[name]
-            strobes = getattr(self, f"{port_name(reg)}_inc")
-            if reg.fields:
-                for b, f in enumerate(reg.fields):
-                    jobs.append((j, f.offset == 0, f.offset == 16, False, strobes[b]))
+            strobe = getattr(self, f"{port_name(reg)}_inc")[bit.setdefault(name, 0)]
+            bit[name] += 1
+            j = self.counters.index(name)
+            if field is None:
+                jobs.append((j, True, False, reg.width > 16, strobe))
             else:
-                jobs.append((j, True, False, reg.width > 16, strobes[0]))
+                offset = reg.field(field).offset
+                jobs.append((j, offset == 0, offset == 16, False, strobe))
         pending = Signal(len(jobs))
         job = Signal(range(len(jobs)))           # the job done or looked at: all in turn
         word, inc_lo, inc_hi, carries = Signal(6), Signal(), Signal(), Signal()

@@ -6,13 +6,9 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from contract.registers import REGISTERS, Access
-from hdl.instrument import RAM_COUNTERS
+from hdl.instrument import RAM_COUNTERS, COUNTER_STROBES
 from hdl.regfile import RegisterFile, port_name
 from link_harness import CONSTANTS, ro_value
-
-#: The counters' strobes in ``inc`` order (the priority order): (register, field or None).
-COUNTER_STROBES = tuple((name, field.name if field else None) for name in RAM_COUNTERS
-                        for field in (REGISTERS[name].fields or (None,)))
 
 
 def counter_init(below_wrap):
